@@ -1,0 +1,39 @@
+# drogon-sim bootstrap. `make demo` and `make test` do all set-up on a fresh machine.
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+EXTRAS ?= dev
+OUT ?= demo_out
+PYTEST_ARGS ?=
+
+.PHONY: setup demo test test-all lint format bench clean
+
+$(STAMP): pyproject.toml constraints.txt
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q -c constraints.txt torch==2.13.0
+	$(BIN)/pip install -q -c constraints.txt -e '.[$(EXTRAS)]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: setup
+	$(BIN)/drogon-sim demo --out $(OUT)
+
+test: setup
+	$(BIN)/pytest -q -n 2 -m "not slow" $(PYTEST_ARGS)
+
+test-all: setup
+	$(BIN)/pytest -q -n 2 $(PYTEST_ARGS)
+
+lint: setup
+	$(BIN)/ruff check scenarios sim drogon envs tests bench
+
+format: setup
+	$(BIN)/ruff format scenarios sim drogon envs tests bench
+
+bench: setup
+	$(BIN)/drogon-sim bench --out bench/results
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache
