@@ -15,6 +15,9 @@ import click
 # name -> "module:attribute" of a click command or group.
 COMMANDS: dict[str, str] = {
     "scenario": "scenarios.cli:scenario",
+    "generate": "sim.cli:generate",
+    "stats": "sim.cli:stats",
+    "render": "sim.cli:render",
 }
 
 

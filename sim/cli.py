@@ -1,0 +1,127 @@
+"""``drogon-sim generate``, ``stats`` and ``render``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from sim.dataset import DatasetError
+
+
+def _config_from(config_file: str | None, sets: tuple[str, ...], rasterizer: str | None):
+    from sim.generate import GenerateConfig
+
+    d: dict = {}
+    if config_file:
+        try:
+            d = json.loads(Path(config_file).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise click.BadParameter(f"cannot read config {config_file}: {exc}") from exc
+    for item in sets:
+        if "=" not in item:
+            raise click.BadParameter(f"--set expects key=value (e.g. record.duration_s=30), got {item!r}")
+        key, value = item.split("=", 1)
+        try:
+            v = json.loads(value)
+        except json.JSONDecodeError:
+            v = value
+        node = d
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = v
+    if rasterizer:
+        d["rasterizer"] = rasterizer
+    try:
+        return GenerateConfig.from_dict(d)
+    except (TypeError, ValueError) as exc:
+        raise click.BadParameter(str(exc)) from exc
+
+
+@click.command()
+@click.option("--scenarios", "scenario_spec", required=True,
+              help="A preset name, comma-separated presets, random:N, or a scenario folder.")
+@click.option("--episodes", type=int, required=True, help="Number of episodes (one shard each).")
+@click.option("--out", type=click.Path(file_okay=False), required=True, help="Dataset folder.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--workers", type=int, default=1, show_default=True, help="Parallel SUMO processes.")
+@click.option("--backend", type=click.Choice(["local", "ray"]), default="local", show_default=True)
+@click.option("--ray-address", default=None, help="Address of a running Ray cluster.")
+@click.option("--rasterizer", type=click.Choice(["lidar", "analytic", "none"]), default=None,
+              help="BEV source (default lidar).")
+@click.option("--config", "config_file", type=click.Path(dir_okay=False), default=None,
+              help="JSON file with GenerateConfig fields.")
+@click.option("--set", "sets", multiple=True, help="Override a config field: key=value.")
+@click.option("--overwrite", is_flag=True, help="Replace a dataset made with another config.")
+def generate(scenario_spec, episodes, out, seed, workers, backend, ray_address, rasterizer,
+             config_file, sets, overwrite) -> None:
+    """Generate a synthetic dataset: SUMO episodes -> tracks -> LiDAR BEV samples.
+
+    Example: drogon-sim generate --scenarios urban-4way-signal,t-junction --episodes 8
+    --out data/demo --seed 0 --workers 2
+    """
+    from sim.generate import generate as run
+
+    cfg = _config_from(config_file, sets, rasterizer)
+    try:
+        summary = run(scenario_spec, episodes, out, seed=seed, workers=workers, config=cfg,
+                      backend=backend, ray_address=ray_address, overwrite=overwrite)
+    except (DatasetError, FileNotFoundError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo(
+        f"{out}: {summary['episodes']} episodes ({summary['episodes_generated_now']} generated "
+        f"now in {summary['wall_s']:.1f} s), {summary['frames']:,} frames, "
+        f"{summary['samples']:,} samples, {summary['agent_samples']:,} agent samples\n"
+        f"content hash {summary['content_hash']}"
+    )
+
+
+@click.command()
+@click.argument("dataset", type=click.Path(exists=True, file_okay=False))
+@click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None)
+def stats(dataset, json_path) -> None:
+    """Print a dataset table: scenarios, frames, tracks per class, zones, interactions.
+
+    Example: drogon-sim stats data/demo --json data/demo/stats.json
+    """
+    from sim.stats import dataset_stats, stats_markdown, write_json
+
+    try:
+        s = dataset_stats(dataset)
+    except DatasetError as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo(stats_markdown(s))
+    if json_path:
+        write_json(s, json_path)
+
+
+@click.command()
+@click.argument("dataset", type=click.Path(exists=True, file_okay=False))
+@click.option("--sample", "sample_index", type=int, default=None, help="Sample index to draw.")
+@click.option("--png", type=click.Path(dir_okay=False), default=None)
+@click.option("--episode", type=int, default=None, help="Episode to animate.")
+@click.option("--gif", type=click.Path(dir_okay=False), default=None)
+def render(dataset, sample_index, png, episode, gif) -> None:
+    """Draw a sample (BEV channels, M, D with zones, tracks) or animate an episode.
+
+    Example: drogon-sim render data/demo --sample 0 --png sample0.png
+    """
+    from sim.render import render_episode_gif, render_sample_png
+
+    if (sample_index is None) == (episode is None):
+        raise click.UsageError("give either --sample I --png FILE or --episode E --gif FILE")
+    try:
+        if sample_index is not None:
+            if not png:
+                raise click.UsageError("--sample needs --png FILE")
+            render_sample_png(dataset, sample_index, png)
+            click.echo(png)
+        else:
+            if not gif:
+                raise click.UsageError("--episode needs --gif FILE")
+            render_episode_gif(dataset, episode, gif)
+            click.echo(gif)
+    except (DatasetError, IndexError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc

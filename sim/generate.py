@@ -1,0 +1,454 @@
+"""Dataset generation: plan seeded episodes, run them in parallel, write shards, resume.
+
+``generate(...)`` is what ``drogon-sim generate`` calls. Every episode is a pure
+function of (scenario folder, episode index, dataset seed, config), so the same
+command gives the same content hash, whichever backend or worker count ran it,
+and an interrupted run resumes with the same command.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import multiprocessing as mp
+import os
+import shutil
+import tempfile
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from scenarios.files import MANIFEST, ScenarioFiles
+from scenarios.zones import Zones
+from sim.conventions import BevGrid
+from sim.dataset import (
+    DATASET_JSON,
+    INDEX_JSON,
+    SCENARIO_DIR,
+    SCHEMA_VERSION,
+    SHARD_DIR,
+    DatasetError,
+    StoredSample,
+    atomic_write_text,
+    check_shard,
+    shard_name,
+    write_shard,
+)
+from sim.recorder import RecordConfig, record_episode
+from sim.windows import WindowConfig, ego_windows
+
+log = logging.getLogger(__name__)
+
+RASTERIZERS = ("lidar", "analytic", "none")
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """Everything that determines a dataset's content besides seeds and scenarios.
+
+    Attributes:
+        record: SUMO warm-up, duration and ego choice.
+        windows: tau, delta, stride, grid and target classes of the samples.
+        rasterizer: "lidar" (ray-cast HDL-64E-like scans, the default and the
+            reference), "analytic" (fast, no rays), or "none" (tracks only).
+        lidar: overrides of ``sim.lidar.LidarConfig`` fields (e.g. azimuth step).
+    """
+
+    record: RecordConfig = field(default_factory=RecordConfig)
+    windows: WindowConfig = field(default_factory=WindowConfig)
+    rasterizer: str = "lidar"
+    lidar: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.rasterizer not in RASTERIZERS:
+            raise ValueError(f"unknown rasterizer {self.rasterizer!r}; known: {list(RASTERIZERS)}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict) -> GenerateConfig:
+        def build(cls, sub: dict):
+            names = {f.name for f in dataclasses.fields(cls)}
+            unknown = set(sub) - names
+            if unknown:
+                raise ValueError(
+                    f"unknown {cls.__name__} keys {sorted(unknown)}; known: {sorted(names)}"
+                )
+            kw = dict(sub)
+            if cls is WindowConfig and "grid" in kw:
+                kw["grid"] = BevGrid(**kw["grid"])
+            for k in ("target_classes", "ego_classes"):
+                if k in kw:
+                    kw[k] = tuple(kw[k])
+            return cls(**kw)
+
+        top = build(
+            GenerateConfig,
+            {k: v for k, v in d.items() if k not in ("record", "windows")},
+        )
+        return dataclasses.replace(
+            top,
+            record=build(RecordConfig, d.get("record", {})),
+            windows=build(WindowConfig, d.get("windows", {})),
+        )
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One planned episode: which scenario, which seed."""
+
+    episode: int
+    scenario: str
+    seed: int
+
+
+def episode_seed(dataset_seed: int, episode: int) -> int:
+    """SUMO seed of an episode: a pure function of the dataset seed and the index."""
+    return int(np.random.SeedSequence([int(dataset_seed), int(episode)]).generate_state(1)[0] >> 1)
+
+
+def plan_episodes(scenario_names: list[str], episodes: int, seed: int) -> list[EpisodeTask]:
+    """Round-robin episodes over scenarios, each with its own derived seed."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if not scenario_names:
+        raise ValueError("no scenarios to run")
+    return [
+        EpisodeTask(i, scenario_names[i % len(scenario_names)], episode_seed(seed, i))
+        for i in range(episodes)
+    ]
+
+
+# ---------------------------------------------------------------------- scenarios
+def resolve_scenarios(spec: str, out_root: Path, seed: int) -> list[ScenarioFiles]:
+    """Build or copy the scenarios a SPEC names into ``out_root``.
+
+    SPEC is a preset name, a comma-separated list of preset names,
+    ``random:N`` (N sampled specs from ``seed``), or a folder that holds a built
+    scenario (``scenario.json``) or several of them.
+    """
+    from scenarios import presets
+    from scenarios.build import build
+
+    out_root.mkdir(parents=True, exist_ok=True)
+    path = Path(spec)
+    found: list[ScenarioFiles] = []
+    if path.is_dir():
+        dirs = [path] if (path / MANIFEST).is_file() else sorted(
+            p for p in path.iterdir() if (p / MANIFEST).is_file()
+        )
+        if not dirs:
+            raise DatasetError(
+                f"{path} is not a scenario folder (no {MANIFEST} in it or its sub-folders)"
+            )
+        for d in dirs:
+            src = ScenarioFiles.load(d)
+            dst = out_root / src.name
+            if not (dst / MANIFEST).is_file():
+                shutil.copytree(d, dst, dirs_exist_ok=True)
+            found.append(ScenarioFiles.load(dst))
+        return found
+    if spec.startswith("random:"):
+        from scenarios.sampler import sample_specs
+
+        try:
+            n = int(spec.split(":", 1)[1])
+        except ValueError:
+            raise DatasetError(f"bad scenario spec {spec!r}: expected random:N") from None
+        if n < 1:
+            raise DatasetError(f"bad scenario spec {spec!r}: N must be >= 1")
+        specs = [(f"random-{i:04d}", s) for i, s in enumerate(sample_specs(n, seed))]
+    else:
+        names = [s.strip() for s in spec.split(",") if s.strip()]
+        specs = []
+        for name in names:
+            try:
+                specs.append((name, presets.get_preset(name)))
+            except KeyError as exc:
+                raise DatasetError(str(exc).strip("'\"")) from None
+    for name, s in specs:
+        dst = out_root / name
+        if not (dst / MANIFEST).is_file():
+            build(s, dst)
+        found.append(ScenarioFiles.load(dst))
+    return found
+
+
+# ---------------------------------------------------------------------- one episode
+def run_episode(
+    files: ScenarioFiles, task: EpisodeTask, config: GenerateConfig, shard_path: Path
+) -> dict:
+    """Simulate, record, window, render and write one episode's shard. Returns its sidecar."""
+    t_start = time.perf_counter()
+    tracks, events = record_episode(files, task.seed, config.record)
+    t_rec = time.perf_counter() - t_start
+    stored: list[StoredSample] = []
+    if config.rasterizer != "none":
+        from sim.samples import make_renderer, render_sample
+
+        zones = Zones.load(files.zones)
+        renderer = make_renderer(config.rasterizer, files, tracks, config, task.seed)
+        for ego in np.flatnonzero(tracks.is_ego):
+            for w in ego_windows(tracks, int(ego), config.windows):
+                sample = render_sample(tracks, w, zones, config.windows, renderer, files.name)
+                stored.append(StoredSample(sample, int(ego), w.start, w.agents))
+    attrs = {
+        "scenario": files.name,
+        "episode": task.episode,
+        "seed": task.seed,
+        "collisions": len(events.collisions),
+        "teleports": len(events.teleports),
+        "record_wall_s": round(t_rec, 3),
+    }
+    side = write_shard(shard_path, tracks, stored, attrs)
+    # Wall times vary run to run; keep them out of the shard's content, in the sidecar only.
+    side["wall_s"] = round(time.perf_counter() - t_start, 3)
+    atomic_write_text(shard_path.with_suffix(".json"), json.dumps(side, indent=1, sort_keys=True))
+    return side
+
+
+def _worker(args: tuple[str, dict, dict, str]) -> dict:
+    scen_root, task_d, cfg_d, shard = args
+    return run_episode(
+        ScenarioFiles.load(scen_root),
+        EpisodeTask(**task_d),
+        GenerateConfig.from_dict(cfg_d),
+        Path(shard),
+    )
+
+
+def _ray_worker(scen_files: dict[str, bytes], name: str, task_d: dict, cfg_d: dict) -> tuple:
+    """Run an episode on a Ray worker with no shared filesystem: files in, bytes out."""
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / name
+        for rel, data in scen_files.items():
+            (root / rel).parent.mkdir(parents=True, exist_ok=True)
+            (root / rel).write_bytes(data)
+        shard = Path(tmp) / (shard_name(task_d["episode"]) + ".h5")
+        side = _worker((str(root), task_d, cfg_d, str(shard)))
+        return shard.read_bytes(), side
+
+
+def _folder_bytes(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+# ---------------------------------------------------------------------- the whole run
+def _prepare_out(out: Path, meta: dict, overwrite: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"--out {out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()):
+        existing = out / DATASET_JSON
+        if existing.is_file():
+            old = json.loads(existing.read_text())
+            same = {k: old.get(k) for k in ("config", "plan")} == {
+                k: meta[k] for k in ("config", "plan")
+            }
+            if same:
+                log.info("resuming the dataset in %s", out)
+                return
+            if not overwrite:
+                raise DatasetError(
+                    f"{out} holds a dataset made with another config or plan; pass --overwrite "
+                    "to replace it, or choose another --out"
+                )
+        elif not overwrite:
+            raise DatasetError(
+                f"{out} is not empty and is not a drogon-sim dataset; pass --overwrite to "
+                "replace it, or choose another --out"
+            )
+        shutil.rmtree(out / SHARD_DIR, ignore_errors=True)
+        for name in (DATASET_JSON, INDEX_JSON):
+            (out / name).unlink(missing_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise DatasetError(f"cannot write to --out {out}: {exc}") from exc
+
+
+def dataset_hash(out: Path) -> str:
+    """Content hash of a dataset: its config, plan and every shard's content hash."""
+    meta = json.loads((out / DATASET_JSON).read_text())
+    h = hashlib.sha256(json.dumps({k: meta[k] for k in ("config", "plan")}, sort_keys=True).encode())
+    for ep in meta["episodes"]:
+        side, why = check_shard(out / SHARD_DIR / (shard_name(ep["episode"]) + ".h5"))
+        if side is None:
+            raise DatasetError(f"episode {ep['episode']}: {why}")
+        h.update(side["content_hash"].encode())
+    return h.hexdigest()
+
+
+def generate(
+    scenarios: str,
+    episodes: int,
+    out: str | Path,
+    seed: int = 0,
+    workers: int = 1,
+    config: GenerateConfig | None = None,
+    backend: str = "local",
+    ray_address: str | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> dict:
+    """Generate (or resume) a dataset. Returns the summary written to ``index.json``."""
+    from tqdm import tqdm
+
+    config = config or GenerateConfig()
+    if workers < 1:
+        raise DatasetError(f"--workers must be >= 1, got {workers}")
+    if backend not in ("local", "ray"):
+        raise DatasetError(f"unknown --backend {backend!r}; known: ['local', 'ray']")
+    if episodes < 1:
+        raise DatasetError(f"--episodes must be >= 1, got {episodes}")
+    out = Path(out)
+    # Validate the scenario spec before touching the output folder.
+    if not Path(scenarios).is_dir() and not scenarios.startswith("random:"):
+        from scenarios import presets
+
+        for name in [s.strip() for s in scenarios.split(",") if s.strip()]:
+            if name not in presets.preset_names():
+                raise DatasetError(
+                    f"unknown scenario {name!r}: not a preset, random:N or a folder; "
+                    f"presets: {presets.preset_names()}"
+                )
+    plan_meta = {"scenarios": scenarios, "episodes": episodes, "seed": seed}
+    meta = {
+        "schema_version": SCHEMA_VERSION,
+        "config": config.to_dict(),
+        "plan": plan_meta,
+    }
+    _prepare_out(out, meta, overwrite)
+    files = resolve_scenarios(scenarios, out / SCENARIO_DIR, seed)
+    by_name = {f.name: f for f in files}
+    tasks = plan_episodes([f.name for f in files], episodes, seed)
+    meta["scenarios"] = [f.name for f in files]
+    meta["episodes"] = [dataclasses.asdict(t) for t in tasks]
+    atomic_write_text(out / DATASET_JSON, json.dumps(meta, indent=1, sort_keys=True))
+    shard_dir = out / SHARD_DIR
+    shard_dir.mkdir(exist_ok=True)
+    for stale in shard_dir.glob("*.tmp"):
+        stale.unlink()
+
+    todo = []
+    for t in tasks:
+        p = shard_dir / (shard_name(t.episode) + ".h5")
+        side, why = check_shard(p)
+        if side is None:
+            if why != "missing":
+                log.warning("episode %d: shard %s %s; regenerating it", t.episode, p.name, why)
+                p.unlink(missing_ok=True)
+                p.with_suffix(".json").unlink(missing_ok=True)
+            todo.append(t)
+    done_before = len(tasks) - len(todo)
+    cfg_d = config.to_dict()
+    t0 = time.perf_counter()
+    frames = samples = 0
+    bar = tqdm(total=len(tasks), initial=done_before, unit="ep", disable=not progress,
+               desc="generate", dynamic_ncols=True)
+
+    def _done(side: dict) -> None:
+        nonlocal frames, samples
+        frames += side["num_frames"]
+        samples += side["num_samples"]
+        dt = max(time.perf_counter() - t0, 1e-9)
+        bar.update(1)
+        bar.set_postfix(frames=frames, samples=samples, fps=f"{frames / dt:.0f}")
+
+    try:
+        if backend == "local" and workers == 1:
+            for t in todo:
+                _done(_worker((str(by_name[t.scenario].root), dataclasses.asdict(t), cfg_d,
+                               str(shard_dir / (shard_name(t.episode) + ".h5")))))
+        elif backend == "local":
+            ctx = mp.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                pending = {
+                    pool.submit(_worker, (str(by_name[t.scenario].root), dataclasses.asdict(t),
+                                          cfg_d, str(shard_dir / (shard_name(t.episode) + ".h5"))))
+                    for t in todo
+                }
+                while pending:
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        _done(fut.result())
+        else:
+            _run_ray(todo, by_name, cfg_d, shard_dir, ray_address, workers, _done)
+    finally:
+        bar.close()
+    summary = {
+        "episodes": len(tasks),
+        "episodes_generated_now": len(todo),
+        "frames_generated_now": frames,
+        "samples_generated_now": samples,
+        "wall_s": round(time.perf_counter() - t0, 2),
+    }
+    totals = {"frames": 0, "samples": 0, "agent_samples": 0, "collisions": 0}
+    for t in tasks:
+        side, _ = check_shard(shard_dir / (shard_name(t.episode) + ".h5"))
+        totals["frames"] += side["num_frames"]
+        totals["samples"] += side["num_samples"]
+        totals["agent_samples"] += side["num_agent_samples"]
+        totals["collisions"] += side.get("collisions", 0)
+    summary.update(totals)
+    summary["content_hash"] = dataset_hash(out)
+    atomic_write_text(out / INDEX_JSON, json.dumps(summary, indent=1, sort_keys=True))
+    return summary
+
+
+def _run_ray(todo, by_name, cfg_d, shard_dir: Path, address, workers, done) -> None:
+    try:
+        import ray
+    except ImportError as exc:
+        raise DatasetError(
+            "--backend ray needs Ray: pip install 'drogon-sim[ray]'"
+        ) from exc
+    started = False
+    if not ray.is_initialized():
+        kw = {"address": address} if address else {"num_cpus": workers}
+        ray.init(log_to_driver=False, include_dashboard=False, **kw)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(_ray_worker)
+        blobs = {name: ray.put(_folder_bytes(f.root)) for name, f in by_name.items()}
+        refs = {
+            remote.remote(blobs[t.scenario], t.scenario, dataclasses.asdict(t), cfg_d): t
+            for t in todo
+        }
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            data, side = ray.get(ready[0])
+            t = refs[ready[0]]
+            path = shard_dir / (shard_name(t.episode) + ".h5")
+            tmp = path.with_name(path.name + ".tmp")
+            with open(tmp, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+            atomic_write_text(path.with_suffix(".json"), json.dumps(side, indent=1, sort_keys=True))
+            done(side)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+__all__ = [
+    "EpisodeTask",
+    "GenerateConfig",
+    "dataset_hash",
+    "episode_seed",
+    "generate",
+    "plan_episodes",
+    "resolve_scenarios",
+    "run_episode",
+]

@@ -1,0 +1,343 @@
+"""The one module that talks to SUMO (libsumo in-process, or traci + sumo-gui).
+
+libsumo runs in the calling process and allows a single simulation per process;
+:class:`SumoSimulation` guards that with a clear error. Each step returns a
+:class:`FrameState` built from subscriptions (one bulk call per domain per step,
+no per-vehicle getters in the loop), with positions already converted by
+:mod:`sim.conventions` to box centres and yaw in radians.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sim.conventions import (
+    DT_S,
+    centre_from_front_bumper,
+    class_from_sumo_vclass,
+    front_bumper_from_centre,
+    sumo_angle_from_yaw,
+    yaw_from_sumo_angle,
+)
+
+log = logging.getLogger(__name__)
+
+_LOCK = threading.Lock()
+_ACTIVE: SumoSimulation | None = None
+
+
+class SumoError(RuntimeError):
+    """SUMO failed to start or failed during a run."""
+
+
+class SimulationAlreadyRunning(SumoError):
+    """A second libsumo simulation was requested in a process that already runs one."""
+
+
+def sumo_home() -> Path:
+    """SUMO_HOME of the eclipse-sumo wheel (never a system install)."""
+    import sumo  # the eclipse-sumo wheel
+
+    return Path(sumo.SUMO_HOME)
+
+
+def sumo_binary(name: str = "sumo") -> Path:
+    """Path of a SUMO tool (``sumo``, ``sumo-gui``, ``netconvert``, ...) from the wheel."""
+    path = sumo_home() / "bin" / name
+    if not path.exists():
+        raise FileNotFoundError(f"{name} not found in the eclipse-sumo wheel at {path}")
+    return path
+
+
+@dataclass(frozen=True)
+class AgentStatic:
+    """Per-agent constants, read once when the agent departs.
+
+    Attributes:
+        agent_id: SUMO id.
+        agent_class: :class:`sim.conventions.AgentClass` value.
+        size_m: ``(3,)`` length, width, height.
+        route_edges: the vehicle's route (empty for persons).
+        is_person: True for pedestrians.
+        type_id: SUMO vType id.
+    """
+
+    agent_id: str
+    agent_class: int
+    size_m: tuple[float, float, float]
+    route_edges: tuple[str, ...]
+    is_person: bool
+    type_id: str
+
+
+@dataclass(frozen=True)
+class FrameState:
+    """Agents present at one simulation step. World frame, SI units.
+
+    Attributes:
+        time_s: simulation time after the step.
+        ids: ``(A,)`` agent ids in a deterministic order (vehicles then persons,
+            each sorted by departure order).
+        xyz_m: ``(A, 3)`` float64 box centre (z = bottom).
+        yaw_rad: ``(A,)`` float64.
+        speed_mps: ``(A,)`` float64.
+        road_ids: ``(A,)`` current edge id (junction-internal edges start with ':').
+        departed: agents that entered in this step, with their constants.
+        arrived: ids of agents that left in this step.
+        collisions: ``(collider, victim)`` vehicle id pairs that collided in this step.
+        teleports: ids of vehicles that started a teleport in this step.
+    """
+
+    time_s: float
+    ids: tuple[str, ...]
+    xyz_m: np.ndarray
+    yaw_rad: np.ndarray
+    speed_mps: np.ndarray
+    road_ids: tuple[str, ...]
+    departed: tuple[AgentStatic, ...] = ()
+    arrived: tuple[str, ...] = ()
+    collisions: tuple[tuple[str, str], ...] = ()
+    teleports: tuple[str, ...] = ()
+
+
+@dataclass
+class SumoSimulation:
+    """One SUMO simulation.
+
+    Use as a context manager; :meth:`close` may be called more than once.
+
+    Attributes:
+        sumocfg: the scenario's ``.sumocfg``.
+        seed: SUMO's random seed (driver imperfection, departures, ...).
+        gui: run through traci and ``sumo-gui`` so a person can watch.
+        step_length_s: simulation step (0.1 s = 10 Hz, as HID).
+        extra_args: further SUMO command-line options.
+        begin_s: simulation begin time.
+    """
+
+    sumocfg: Path
+    seed: int = 0
+    gui: bool = False
+    step_length_s: float = DT_S
+    extra_args: tuple[str, ...] = ()
+    begin_s: float = 0.0
+    _api: object = field(default=None, init=False, repr=False)
+    _tc: object = field(default=None, init=False, repr=False)
+    _static: dict[str, AgentStatic] = field(default_factory=dict, init=False, repr=False)
+    _order: dict[str, int] = field(default_factory=dict, init=False, repr=False)
+    _counter: int = field(default=0, init=False, repr=False)
+
+    # ------------------------------------------------------------------ life cycle
+    def start(self) -> SumoSimulation:
+        global _ACTIVE
+        sumocfg = Path(self.sumocfg)
+        if not sumocfg.is_file():
+            raise FileNotFoundError(f"SUMO config {sumocfg} does not exist")
+        import traci.constants as tc
+
+        self._tc = tc
+        cmd = [
+            str(sumo_binary("sumo-gui" if self.gui else "sumo")),
+            "-c",
+            str(sumocfg),
+            "--seed",
+            str(int(self.seed)),
+            "--step-length",
+            f"{self.step_length_s:g}",
+            "--begin",
+            f"{self.begin_s:g}",
+            "--no-step-log",
+            "true",
+            "--no-warnings",
+            "true",
+            "--duration-log.disable",
+            "true",
+            *self.extra_args,
+        ]
+        if self.gui:
+            import traci
+
+            api = traci
+        else:
+            with _LOCK:
+                if _ACTIVE is not None:
+                    raise SimulationAlreadyRunning(
+                        "libsumo runs one simulation per process and one is already running "
+                        f"({_ACTIVE.sumocfg}); close it first, or use one process per "
+                        "simulation (e.g. gymnasium.make_vec(..., vectorization_mode='async'))"
+                    )
+                _ACTIVE = self
+            import libsumo
+
+            api = libsumo
+        try:
+            api.start(cmd)
+        except Exception as exc:  # libsumo raises its own error types
+            self._release()
+            raise SumoError(f"SUMO failed to start with {sumocfg}: {exc}") from exc
+        self._api = api
+        api.simulation.subscribe(
+            [
+                tc.VAR_DEPARTED_VEHICLES_IDS,
+                tc.VAR_ARRIVED_VEHICLES_IDS,
+                tc.VAR_COLLIDING_VEHICLES_IDS,
+                tc.VAR_TELEPORT_STARTING_VEHICLES_IDS,
+            ]
+        )
+        log.debug("started SUMO: %s", " ".join(cmd))
+        return self
+
+    def _release(self) -> None:
+        global _ACTIVE
+        with _LOCK:
+            if _ACTIVE is self:
+                _ACTIVE = None
+
+    def close(self) -> None:
+        """Close the simulation (idempotent)."""
+        api, self._api = self._api, None
+        if api is not None:
+            try:
+                api.close()
+            except Exception as exc:  # noqa: BLE001 - closing must not raise twice
+                log.warning("SUMO close raised: %s", exc)
+        if not self.gui:
+            self._release()
+
+    def __enter__(self) -> SumoSimulation:
+        return self.start() if self._api is None else self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def api(self):
+        """The underlying libsumo/traci module (for levers this class does not wrap)."""
+        if self._api is None:
+            raise SumoError("the simulation is not running (call start() first)")
+        return self._api
+
+    @property
+    def constants(self):
+        return self._tc
+
+    # ------------------------------------------------------------------ stepping
+    def _register(self, vid: str, is_person: bool) -> AgentStatic:
+        api, tc = self._api, self._tc
+        dom = api.person if is_person else api.vehicle
+        vclass = "pedestrian" if is_person else dom.getVehicleClass(vid)
+        static = AgentStatic(
+            agent_id=vid,
+            agent_class=int(class_from_sumo_vclass(vclass)),
+            size_m=(float(dom.getLength(vid)), float(dom.getWidth(vid)), float(dom.getHeight(vid))),
+            route_edges=() if is_person else tuple(dom.getRoute(vid)),
+            is_person=is_person,
+            type_id=dom.getTypeID(vid),
+        )
+        dom.subscribe(vid, [tc.VAR_POSITION3D, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ROAD_ID])
+        self._static[vid] = static
+        self._order[vid] = self._counter
+        self._counter += 1
+        return static
+
+    def step(self) -> FrameState:
+        """Advance one step and return the state of every agent present."""
+        api, tc = self.api, self._tc
+        try:
+            api.simulationStep()
+        except Exception as exc:
+            raise SumoError(f"SUMO step failed at t={self.time_s:.1f} s: {exc}") from exc
+        sim = api.simulation.getSubscriptionResults()
+        departed: list[AgentStatic] = [
+            self._register(v, False) for v in sim.get(tc.VAR_DEPARTED_VEHICLES_IDS, ())
+        ]
+        departed += [
+            self._register(p, True)
+            for p in api.simulation.getDepartedPersonIDList()
+            if p not in self._static
+        ]
+        arrived = tuple(sim.get(tc.VAR_ARRIVED_VEHICLES_IDS, ())) + tuple(
+            api.simulation.getArrivedPersonIDList()
+        )
+        collisions = tuple((c.collider, c.victim) for c in api.simulation.getCollisions())
+        teleports = tuple(sim.get(tc.VAR_TELEPORT_STARTING_VEHICLES_IDS, ()))
+
+        res = dict(api.vehicle.getAllSubscriptionResults())
+        res.update(api.person.getAllSubscriptionResults())
+        ids = sorted(res, key=self._order.__getitem__)
+        n = len(ids)
+        front = np.empty((n, 3))
+        angle = np.empty(n)
+        speed = np.empty(n)
+        roads = []
+        for i, vid in enumerate(ids):
+            r = res[vid]
+            front[i] = r[tc.VAR_POSITION3D]
+            angle[i] = r[tc.VAR_ANGLE]
+            speed[i] = r[tc.VAR_SPEED]
+            roads.append(r[tc.VAR_ROAD_ID])
+        yaw = np.asarray(yaw_from_sumo_angle(angle), dtype=np.float64)
+        length = np.array([self._static[v].size_m[0] for v in ids])
+        xyz = front.copy()
+        if n:
+            xyz[:, :2] = centre_from_front_bumper(front[:, :2], yaw, length)
+        for vid in arrived:
+            self._static.pop(vid, None)
+            self._order.pop(vid, None)
+        return FrameState(
+            time_s=float(api.simulation.getTime()),
+            ids=tuple(ids),
+            xyz_m=xyz,
+            yaw_rad=yaw,
+            speed_mps=speed,
+            road_ids=tuple(roads),
+            departed=tuple(departed),
+            arrived=arrived,
+            collisions=collisions,
+            teleports=teleports,
+        )
+
+    @property
+    def time_s(self) -> float:
+        return float(self._api.simulation.getTime()) if self._api is not None else float("nan")
+
+    def static(self, agent_id: str) -> AgentStatic:
+        """Constants of an agent currently in the simulation."""
+        return self._static[agent_id]
+
+    # ------------------------------------------------------------------ ego levers
+    def set_ego_manual(self, vid: str) -> None:
+        """Turn SUMO's safety checks off for ``vid`` so the planner's mistakes collide."""
+        self.api.vehicle.setSpeedMode(vid, 32)  # only respect the physical max decel
+        self.api.vehicle.setLaneChangeMode(vid, 0)
+
+    def set_speed(self, vid: str, speed_mps: float) -> None:
+        self.api.vehicle.setSpeed(vid, float(speed_mps))
+
+    def move_to_pose(self, vid: str, edge_id: str, lane: int, centre_xy_m, yaw_rad: float) -> None:
+        """Place a vehicle's centre at ``centre_xy_m`` with ``yaw_rad`` (converted for SUMO)."""
+        length = self._static[vid].size_m[0]
+        fx, fy = front_bumper_from_centre(np.asarray(centre_xy_m), yaw_rad, length)
+        self.api.vehicle.moveToXY(
+            vid, edge_id, lane, float(fx), float(fy), float(sumo_angle_from_yaw(yaw_rad)), 2
+        )
+
+    def save_state(self, path: str | os.PathLike) -> None:
+        self.api.simulation.saveState(str(path))
+
+    def load_state(self, path: str | os.PathLike) -> None:
+        """Restore a saved state (agents keep their subscriptions and constants)."""
+        self.api.simulation.loadState(str(path))
+        tc = self._tc
+        for vid, st in self._static.items():
+            dom = self.api.person if st.is_person else self.api.vehicle
+            try:
+                dom.subscribe(vid, [tc.VAR_POSITION3D, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ROAD_ID])
+            except Exception:  # noqa: BLE001 - agent may not exist in the restored state
+                pass

@@ -1,0 +1,134 @@
+"""Render sample windows into :class:`sim.sample.SceneSample` (BEV frames, M, D, tracks).
+
+The reference renderer ray-casts a simulated HDL-64E on the ego's roof for every
+past frame of a window and projects the clouds with :func:`sim.bev.bev_window`,
+the same function that reads real HID/H3D point clouds. Scans are seeded by
+``(episode seed, ego row, frame)``, so a frame's scan is the same whichever
+window or order asks for it, and cached for overlapping windows.
+
+The static map ``M`` of an ego is registered from that ego's own scans with the
+returns off dynamic agents removed (the paper's "point clouds with dynamic agents
+removed, registered in the world frame"), over the whole episode, every
+``STATIC_MAP_EVERY`` frames; each sample crops it into its local frame.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+
+from scenarios.files import ScenarioFiles
+from scenarios.scene import StaticScene
+from scenarios.zones import Zones
+from sim.bev import StaticMapAccumulator, bev_window, pose4
+from sim.conventions import invert_se2
+from sim.lidar import AgentBoxes, LidarConfig, LidarScene, scan_labeled, sensor_pose
+from sim.sample import SceneSample
+from sim.tracks import Tracks
+from sim.windows import Window, WindowConfig, window_arrays
+
+STATIC_MAP_EVERY = 5
+"""Frames between scans registered into an ego's static map (10 Hz -> 2 Hz)."""
+SCAN_CACHE = 64
+"""Scans kept for overlapping windows."""
+
+
+class LidarRenderer:
+    """BEV frames, static map and drivable mask of one episode from simulated LiDAR."""
+
+    def __init__(self, files: ScenarioFiles, tracks: Tracks, lidar: dict, seed: int,
+                 windows: WindowConfig) -> None:
+        from sim.drivable import road_polygons
+
+        self.scene = StaticScene.load(files.static_scene)
+        self.config = LidarConfig.from_dict(lidar)
+        self.lidar_scene = LidarScene.build(self.scene, self.config)
+        self.road = road_polygons(self.scene)
+        self.tracks = tracks
+        self.seed = int(seed)
+        self.grid = windows.grid
+        self._cache: OrderedDict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._maps: dict[int, StaticMapAccumulator] = {}
+
+    def _scan(self, ego: int, frame: int, static: bool = False):
+        key = (ego, frame)
+        tr = self.tracks
+        if key in self._cache and not static:
+            self._cache.move_to_end(key)
+            return self._cache[key]
+        boxes = AgentBoxes.from_tracks(tr, frame)
+        rows = np.flatnonzero(tr.valid[:, frame])
+        exclude = int(np.searchsorted(rows, ego))
+        pose = sensor_pose(tr.xyz_m[ego, frame].astype(np.float64), float(tr.yaw_rad[ego, frame]),
+                           self.config)
+        rng = np.random.default_rng([self.seed, ego, frame])
+        s = scan_labeled(self.lidar_scene, boxes, pose, rng, exclude=exclude)
+        out = (s.points, pose, s.static_mask)
+        self._cache[key] = out
+        if len(self._cache) > SCAN_CACHE:
+            self._cache.popitem(last=False)
+        return out
+
+    def static_map_of(self, ego: int) -> StaticMapAccumulator:
+        acc = self._maps.get(ego)
+        if acc is None:
+            acc = StaticMapAccumulator(self.scene.bounds_xy_m, self.grid)
+            frames = np.flatnonzero(self.tracks.valid[ego])[::STATIC_MAP_EVERY]
+            for f in frames:
+                pts, pose, static = self._scan(ego, int(f))
+                p = pts[static]
+                world = p.copy()
+                world[:, :3] = p[:, :3] @ pose[:3, :3].T + pose[:3, 3]
+                acc.add(world)
+            self._maps[ego] = acc
+        return acc
+
+    def render(self, w: Window, cfg: WindowConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``bev (tau, 3, H, W)``, ``static_map (1, H, W)``, ``nondrivable (1, H, W)``."""
+        from sim.drivable import nondrivable_mask
+
+        z = float(self.tracks.xyz_m[w.ego, w.start, 2])
+        local_from_world = np.linalg.inv(pose4(w.world_from_local, z))
+        clouds, poses = [], []
+        for f in range(w.start, w.start + cfg.tau):
+            pts, pose, _ = self._scan(w.ego, f)
+            clouds.append(pts)
+            poses.append(pose)
+        bev = bev_window(clouds, np.stack(poses), self.grid, local_from_world=local_from_world)
+        m = self.static_map_of(w.ego).crop(local_from_world)
+        d = nondrivable_mask(self.road, invert_se2(w.world_from_local), self.grid)
+        return bev, m, d
+
+
+def make_renderer(kind: str, files: ScenarioFiles, tracks: Tracks, config, seed: int):
+    """The renderer named by ``GenerateConfig.rasterizer``."""
+    if kind == "lidar":
+        return LidarRenderer(files, tracks, config.lidar, seed, config.windows)
+    if kind == "analytic":
+        from sim.analytic import AnalyticRenderer
+
+        return AnalyticRenderer(files, tracks, config.windows)
+    raise ValueError(f"unknown rasterizer {kind!r}; known: ['lidar', 'analytic']")
+
+
+def render_sample(
+    tracks: Tracks, w: Window, zones: Zones, cfg: WindowConfig, renderer, scenario: str
+) -> SceneSample:
+    """One window -> a complete :class:`SceneSample`."""
+    arrays = window_arrays(tracks, w, zones, cfg)
+    bev, m, d = renderer.render(w, cfg)
+    return SceneSample(
+        bev=bev,
+        static_map=m,
+        nondrivable=d,
+        world_from_local=w.world_from_local,
+        meta={
+            "scenario": scenario,
+            "ego": tracks.agent_ids[w.ego],
+            "start": w.start,
+            "t0_s": float(tracks.t_s[w.start + cfg.tau - 1]),
+            "agent_ids": [tracks.agent_ids[i] for i in w.agents],
+        },
+        **arrays,
+    )
