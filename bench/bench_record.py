@@ -66,7 +66,9 @@ def main() -> None:
                     "mean_agents_per_frame": statistics.median(agents),
                 }
             )
-    print("| scenario | agents/frame | SUMO step only (frames/s) | recording (frames/s/worker) | ratio |")
+    print(
+        "| scenario | agents/frame | SUMO step only (frames/s) | recording (frames/s/worker) | ratio |"
+    )
     print("|---|---|---|---|---|")
     for r in rows:
         print(
@@ -83,8 +85,15 @@ def main() -> None:
         )
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()
-            summary = generate("random:213", 213, Path(tmp) / "hid", seed=0,
-                               workers=args.workers, config=cfg, progress=True)
+            summary = generate(
+                "random:213",
+                213,
+                Path(tmp) / "hid",
+                seed=0,
+                workers=args.workers,
+                config=cfg,
+                progress=True,
+            )
             wall = time.perf_counter() - t
         result["hid_scale"] = {**summary, "total_wall_s": wall, "workers": args.workers}
         print(

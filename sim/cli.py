@@ -21,7 +21,9 @@ def _config_from(config_file: str | None, sets: tuple[str, ...], rasterizer: str
             raise click.BadParameter(f"cannot read config {config_file}: {exc}") from exc
     for item in sets:
         if "=" not in item:
-            raise click.BadParameter(f"--set expects key=value (e.g. record.duration_s=30), got {item!r}")
+            raise click.BadParameter(
+                f"--set expects key=value (e.g. record.duration_s=30), got {item!r}"
+            )
         key, value = item.split("=", 1)
         try:
             v = json.loads(value)
@@ -41,22 +43,46 @@ def _config_from(config_file: str | None, sets: tuple[str, ...], rasterizer: str
 
 
 @click.command()
-@click.option("--scenarios", "scenario_spec", required=True,
-              help="A preset name, comma-separated presets, random:N, or a scenario folder.")
+@click.option(
+    "--scenarios",
+    "scenario_spec",
+    required=True,
+    help="A preset name, comma-separated presets, random:N, or a scenario folder.",
+)
 @click.option("--episodes", type=int, required=True, help="Number of episodes (one shard each).")
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="Dataset folder.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--workers", type=int, default=1, show_default=True, help="Parallel SUMO processes.")
 @click.option("--backend", type=click.Choice(["local", "ray"]), default="local", show_default=True)
 @click.option("--ray-address", default=None, help="Address of a running Ray cluster.")
-@click.option("--rasterizer", type=click.Choice(["lidar", "analytic", "none"]), default=None,
-              help="BEV source (default lidar).")
-@click.option("--config", "config_file", type=click.Path(dir_okay=False), default=None,
-              help="JSON file with GenerateConfig fields.")
+@click.option(
+    "--rasterizer",
+    type=click.Choice(["lidar", "analytic", "none"]),
+    default=None,
+    help="BEV source (default lidar).",
+)
+@click.option(
+    "--config",
+    "config_file",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="JSON file with GenerateConfig fields.",
+)
 @click.option("--set", "sets", multiple=True, help="Override a config field: key=value.")
 @click.option("--overwrite", is_flag=True, help="Replace a dataset made with another config.")
-def generate(scenario_spec, episodes, out, seed, workers, backend, ray_address, rasterizer,
-             config_file, sets, overwrite) -> None:
+def generate(
+    scenario_spec,
+    episodes,
+    out,
+    seed,
+    workers,
+    backend,
+    ray_address,
+    rasterizer,
+    config_file,
+    sets,
+    overwrite,
+) -> None:
     """Generate a synthetic dataset: SUMO episodes -> tracks -> LiDAR BEV samples.
 
     Example: drogon-sim generate --scenarios urban-4way-signal,t-junction --episodes 8
@@ -66,8 +92,17 @@ def generate(scenario_spec, episodes, out, seed, workers, backend, ray_address, 
 
     cfg = _config_from(config_file, sets, rasterizer)
     try:
-        summary = run(scenario_spec, episodes, out, seed=seed, workers=workers, config=cfg,
-                      backend=backend, ray_address=ray_address, overwrite=overwrite)
+        summary = run(
+            scenario_spec,
+            episodes,
+            out,
+            seed=seed,
+            workers=workers,
+            config=cfg,
+            backend=backend,
+            ray_address=ray_address,
+            overwrite=overwrite,
+        )
     except (DatasetError, FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
     click.echo(

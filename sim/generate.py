@@ -140,8 +140,10 @@ def resolve_scenarios(spec: str, out_root: Path, seed: int) -> list[ScenarioFile
     path = Path(spec)
     found: list[ScenarioFiles] = []
     if path.is_dir():
-        dirs = [path] if (path / MANIFEST).is_file() else sorted(
-            p for p in path.iterdir() if (p / MANIFEST).is_file()
+        dirs = (
+            [path]
+            if (path / MANIFEST).is_file()
+            else sorted(p for p in path.iterdir() if (p / MANIFEST).is_file())
         )
         if not dirs:
             raise DatasetError(
@@ -204,10 +206,11 @@ def run_episode(
         "seed": task.seed,
         "collisions": len(events.collisions),
         "teleports": len(events.teleports),
-        "record_wall_s": round(t_rec, 3),
     }
     side = write_shard(shard_path, tracks, stored, attrs)
     # Wall times vary run to run; keep them out of the shard's content, in the sidecar only.
+    side["record_wall_s"] = round(t_rec, 3)
+    side["record_fps"] = round(tracks.num_frames / max(events.wall_s, 1e-9), 1)
     side["wall_s"] = round(time.perf_counter() - t_start, 3)
     atomic_write_text(shard_path.with_suffix(".json"), json.dumps(side, indent=1, sort_keys=True))
     return side
@@ -236,7 +239,9 @@ def _ray_worker(scen_files: dict[str, bytes], name: str, task_d: dict, cfg_d: di
 
 
 def _folder_bytes(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+    }
 
 
 # ---------------------------------------------------------------------- the whole run
@@ -247,9 +252,8 @@ def _prepare_out(out: Path, meta: dict, overwrite: bool) -> None:
         existing = out / DATASET_JSON
         if existing.is_file():
             old = json.loads(existing.read_text())
-            same = {k: old.get(k) for k in ("config", "plan")} == {
-                k: meta[k] for k in ("config", "plan")
-            }
+            new = json.loads(json.dumps({k: meta[k] for k in ("config", "plan")}))
+            same = {k: old.get(k) for k in ("config", "plan")} == new
             if same:
                 log.info("resuming the dataset in %s", out)
                 return
@@ -278,7 +282,9 @@ def _prepare_out(out: Path, meta: dict, overwrite: bool) -> None:
 def dataset_hash(out: Path) -> str:
     """Content hash of a dataset: its config, plan and every shard's content hash."""
     meta = json.loads((out / DATASET_JSON).read_text())
-    h = hashlib.sha256(json.dumps({k: meta[k] for k in ("config", "plan")}, sort_keys=True).encode())
+    h = hashlib.sha256(
+        json.dumps({k: meta[k] for k in ("config", "plan")}, sort_keys=True).encode()
+    )
     for ep in meta["episodes"]:
         side, why = check_shard(out / SHARD_DIR / (shard_name(ep["episode"]) + ".h5"))
         if side is None:
@@ -352,8 +358,14 @@ def generate(
     cfg_d = config.to_dict()
     t0 = time.perf_counter()
     frames = samples = 0
-    bar = tqdm(total=len(tasks), initial=done_before, unit="ep", disable=not progress,
-               desc="generate", dynamic_ncols=True)
+    bar = tqdm(
+        total=len(tasks),
+        initial=done_before,
+        unit="ep",
+        disable=not progress,
+        desc="generate",
+        dynamic_ncols=True,
+    )
 
     def _done(side: dict) -> None:
         nonlocal frames, samples
@@ -366,14 +378,29 @@ def generate(
     try:
         if backend == "local" and workers == 1:
             for t in todo:
-                _done(_worker((str(by_name[t.scenario].root), dataclasses.asdict(t), cfg_d,
-                               str(shard_dir / (shard_name(t.episode) + ".h5")))))
+                _done(
+                    _worker(
+                        (
+                            str(by_name[t.scenario].root),
+                            dataclasses.asdict(t),
+                            cfg_d,
+                            str(shard_dir / (shard_name(t.episode) + ".h5")),
+                        )
+                    )
+                )
         elif backend == "local":
             ctx = mp.get_context("spawn")
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
                 pending = {
-                    pool.submit(_worker, (str(by_name[t.scenario].root), dataclasses.asdict(t),
-                                          cfg_d, str(shard_dir / (shard_name(t.episode) + ".h5"))))
+                    pool.submit(
+                        _worker,
+                        (
+                            str(by_name[t.scenario].root),
+                            dataclasses.asdict(t),
+                            cfg_d,
+                            str(shard_dir / (shard_name(t.episode) + ".h5")),
+                        ),
+                    )
                     for t in todo
                 }
                 while pending:
@@ -408,9 +435,7 @@ def _run_ray(todo, by_name, cfg_d, shard_dir: Path, address, workers, done) -> N
     try:
         import ray
     except ImportError as exc:
-        raise DatasetError(
-            "--backend ray needs Ray: pip install 'drogon-sim[ray]'"
-        ) from exc
+        raise DatasetError("--backend ray needs Ray: pip install 'drogon-sim[ray]'") from exc
     started = False
     if not ray.is_initialized():
         kw = {"address": address} if address else {"num_cpus": workers}

@@ -59,7 +59,8 @@ class EpisodeEvents:
     Attributes:
         collisions: ``(time_s, collider, victim)`` triples.
         teleports: ``(time_s, vehicle)`` pairs.
-        wall_s: wall time of the recording loop.
+        wall_s: wall time of the recorded steps (SUMO step + recording), without
+            start-up, warm-up and the per-episode post-processing.
     """
 
     collisions: tuple[tuple[float, str, str], ...]
@@ -75,9 +76,13 @@ class Recorder:
         self._static: dict[str, AgentStatic] = {}
         self._teleported: dict[str, float] = {}
 
-    def add(self, frame: FrameState) -> None:
+    def note_departures(self, frame: FrameState) -> None:
+        """Remember the constants of agents departing in an unrecorded (warm-up) frame."""
         for st in frame.departed:
             self._static[st.agent_id] = st
+
+    def add(self, frame: FrameState) -> None:
+        self.note_departures(frame)
         for vid in frame.teleports:
             self._teleported.setdefault(vid, frame.time_s)
         self._frames.append(frame)
@@ -213,11 +218,10 @@ def record_episode(
     n_rec = int(round(config.duration_s / DT_S))
     collisions: list[tuple[float, str, str]] = []
     teleports: list[tuple[float, str]] = []
-    start = time.perf_counter()
     with SumoSimulation(Path(files.sumocfg), seed=seed, gui=gui) as sim:
         for _ in range(n_warm):
-            f = sim.step()
-            rec._static.update({s.agent_id: s for s in f.departed})
+            rec.note_departures(sim.step())
+        start = time.perf_counter()
         for j in range(n_rec):
             f = sim.step()
             rec.add(f)
@@ -225,6 +229,6 @@ def record_episode(
             teleports += [(f.time_s, v) for v in f.teleports]
             if progress is not None and (j + 1) % 100 == 0:
                 progress(j + 1)
-    wall = time.perf_counter() - start
+        wall = time.perf_counter() - start
     tracks = rec.finish(zones, config, seed)
     return tracks, EpisodeEvents(tuple(collisions), tuple(teleports), wall)

@@ -37,8 +37,9 @@ SCAN_CACHE = 64
 class LidarRenderer:
     """BEV frames, static map and drivable mask of one episode from simulated LiDAR."""
 
-    def __init__(self, files: ScenarioFiles, tracks: Tracks, lidar: dict, seed: int,
-                 windows: WindowConfig) -> None:
+    def __init__(
+        self, files: ScenarioFiles, tracks: Tracks, lidar: dict, seed: int, windows: WindowConfig
+    ) -> None:
         from sim.drivable import road_polygons
 
         self.scene = StaticScene.load(files.static_scene)
@@ -60,8 +61,9 @@ class LidarRenderer:
         boxes = AgentBoxes.from_tracks(tr, frame)
         rows = np.flatnonzero(tr.valid[:, frame])
         exclude = int(np.searchsorted(rows, ego))
-        pose = sensor_pose(tr.xyz_m[ego, frame].astype(np.float64), float(tr.yaw_rad[ego, frame]),
-                           self.config)
+        pose = sensor_pose(
+            tr.xyz_m[ego, frame].astype(np.float64), float(tr.yaw_rad[ego, frame]), self.config
+        )
         rng = np.random.default_rng([self.seed, ego, frame])
         s = scan_labeled(self.lidar_scene, boxes, pose, rng, exclude=exclude)
         out = (s.points, pose, s.static_mask)

@@ -72,8 +72,12 @@ def write_dataset(root, n_episodes: int = 2):
             StoredSample(make_sample(n, seed=10 * e + i), 0, i, np.arange(n))
             for i, n in enumerate([2, 3])
         ]
-        write_shard(root / SHARD_DIR / f"{shard_name(e)}.h5", make_tracks(seed=e), samples,
-                    {"scenario": f"s{e}", "episode": e, "seed": e})
+        write_shard(
+            root / SHARD_DIR / f"{shard_name(e)}.h5",
+            make_tracks(seed=e),
+            samples,
+            {"scenario": f"s{e}", "episode": e, "seed": e},
+        )
         eps.append({"episode": e, "scenario": f"s{e}", "seed": e})
     (root / DATASET_JSON).write_text(
         json.dumps({"schema_version": SCHEMA_VERSION, "config": {}, "plan": {}, "episodes": eps})
@@ -84,8 +88,12 @@ def test_round_trip_exact(tmp_path):
     tr = make_tracks()
     smp = make_sample(3, seed=1)
     path = tmp_path / "ep.h5"
-    side = write_shard(path, tr, [StoredSample(smp, 0, 2, np.array([0, 1, 2]))],
-                       {"scenario": "x", "episode": 0, "seed": 5})
+    side = write_shard(
+        path,
+        tr,
+        [StoredSample(smp, 0, 2, np.array([0, 1, 2]))],
+        {"scenario": "x", "episode": 0, "seed": 5},
+    )
     assert side["num_samples"] == 1 and side["num_agent_samples"] == 3
     back = ShardReader(path)[0]
     np.testing.assert_array_equal(back.past_xy_m, smp.past_xy_m)

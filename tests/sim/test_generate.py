@@ -1,0 +1,170 @@
+"""Dataset generation: determinism, resume after SIGKILL, bad input, samples content."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim.dataset import SHARD_DIR, DatasetError, SyntheticDataset, check_shard
+from sim.generate import GenerateConfig, generate, plan_episodes
+
+pytestmark = pytest.mark.sumo
+
+# Small and quick: short episodes, a coarse LiDAR, a small grid.
+FAST = {
+    "record": {"warmup_s": 15.0, "duration_s": 8.0, "max_egos": 2, "min_ego_frames": 40},
+    "windows": {"tau": 5, "delta": 20, "stride": 10, "grid": {"size_px": 64, "res_m": 1.0}},
+    "lidar": {"azimuth_step_deg": 1.0, "num_beams": 32},
+}
+
+
+def fast_config(**over) -> GenerateConfig:
+    d = json.loads(json.dumps(FAST))
+    d.update(over)
+    return GenerateConfig.from_dict(d)
+
+
+def test_plan_is_deterministic_and_round_robin():
+    a = plan_episodes(["x", "y"], 5, seed=7)
+    b = plan_episodes(["x", "y"], 5, seed=7)
+    assert a == b
+    assert [t.scenario for t in a] == ["x", "y", "x", "y", "x"]
+    assert len({t.seed for t in a}) == 5
+    assert plan_episodes(["x", "y"], 5, seed=8)[0].seed != a[0].seed
+
+
+def test_config_rejects_unknown_keys():
+    with pytest.raises(ValueError, match="unknown RecordConfig keys.*durration_s"):
+        GenerateConfig.from_dict({"record": {"durration_s": 3}})
+    with pytest.raises(ValueError, match="unknown rasterizer"):
+        GenerateConfig(rasterizer="raytrace")
+    rt = GenerateConfig.from_dict(fast_config().to_dict())
+    assert rt == fast_config()
+
+
+def test_same_command_same_hash_and_real_samples(tmp_path):
+    cfg = fast_config()
+    s1 = generate("urban-4way-signal", 2, tmp_path / "a", seed=3, config=cfg, progress=False)
+    s2 = generate("urban-4way-signal", 2, tmp_path / "b", seed=3, config=cfg, progress=False)
+    assert s1["content_hash"] == s2["content_hash"]
+    assert s1["samples"] > 0 and s1["agent_samples"] >= s1["samples"]
+    s3 = generate("urban-4way-signal", 2, tmp_path / "c", seed=4, config=cfg, progress=False)
+    assert s3["content_hash"] != s1["content_hash"]
+    ds = SyntheticDataset(tmp_path / "a")
+    smp = ds[0]
+    assert smp.bev.shape == (5, 3, 64, 64) and smp.static_map.shape == (1, 64, 64)
+    assert 0.0 <= smp.bev.min() and smp.bev.max() <= 1.0 and smp.bev[:, 2].max() > 0.5
+    # The ego is the first target (nearest to itself) at the origin of its local frame.
+    np.testing.assert_allclose(smp.past_xy_m[0, 0], [0.0, 0.0], atol=1e-4)
+    assert set(np.unique(smp.zone)) <= {0, 1, 2, 3, 4}
+    # The road under the ego is drivable: D is 0 at the grid centre.
+    assert smp.nondrivable[0, 32, 32] == 0.0
+    # Running the same command again on a complete dataset resumes with nothing to do.
+    again = generate("urban-4way-signal", 2, tmp_path / "a", seed=3, config=cfg, progress=False)
+    assert again["episodes_generated_now"] == 0 and again["content_hash"] == s1["content_hash"]
+
+
+def test_bad_input(tmp_path):
+    cfg = fast_config()
+    with pytest.raises(DatasetError, match="unknown scenario 'nowhere'"):
+        generate("nowhere", 1, tmp_path / "x", config=cfg, progress=False)
+    with pytest.raises(DatasetError, match="episodes must be >= 1"):
+        generate("t-junction", 0, tmp_path / "x", config=cfg, progress=False)
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "keep.txt").write_text("precious")
+    with pytest.raises(DatasetError, match="not empty and is not a drogon-sim dataset"):
+        generate("t-junction", 1, tmp_path / "busy", config=cfg, progress=False)
+    assert (tmp_path / "busy" / "keep.txt").read_text() == "precious"
+    notscen = tmp_path / "notscen"
+    notscen.mkdir()
+    with pytest.raises(DatasetError, match="not a scenario folder"):
+        generate(str(notscen), 1, tmp_path / "y", config=cfg, progress=False)
+
+
+def test_other_config_needs_overwrite(tmp_path):
+    cfg = fast_config(rasterizer="none")
+    generate("t-junction", 1, tmp_path / "d", config=cfg, progress=False)
+    other = fast_config(rasterizer="none", record={**FAST["record"], "duration_s": 5.0})
+    with pytest.raises(DatasetError, match="another config"):
+        generate("t-junction", 1, tmp_path / "d", config=other, progress=False)
+    s = generate("t-junction", 1, tmp_path / "d", config=other, progress=False, overwrite=True)
+    assert s["frames"] == 50
+
+
+def test_corrupt_shard_is_regenerated(tmp_path):
+    cfg = fast_config(rasterizer="none")
+    s1 = generate("t-junction", 2, tmp_path / "d", config=cfg, progress=False)
+    shard = tmp_path / "d" / SHARD_DIR / "ep_000001.h5"
+    raw = bytearray(shard.read_bytes())
+    raw[100] ^= 0x55
+    shard.write_bytes(bytes(raw))
+    assert check_shard(shard)[0] is None
+    s2 = generate("t-junction", 2, tmp_path / "d", config=cfg, progress=False)
+    assert s2["episodes_generated_now"] == 1 and s2["content_hash"] == s1["content_hash"]
+
+
+@pytest.mark.slow
+def test_sigkill_then_resume_gives_the_same_hash(tmp_path):
+    args = [
+        "--scenarios",
+        "t-junction,priority-4way",
+        "--episodes",
+        "4",
+        "--seed",
+        "1",
+        "--set",
+        "record.duration_s=8",
+        "--set",
+        "record.warmup_s=15",
+        "--set",
+        "record.max_egos=2",
+        "--set",
+        "lidar.azimuth_step_deg=1.0",
+        "--set",
+        "windows.grid.size_px=64",
+        "--set",
+        "windows.grid.res_m=1.0",
+        "--set",
+        "windows.tau=5",
+        "--set",
+        "windows.delta=20",
+    ]
+    cli = [sys.executable, "-m", "envs.cli", "generate"]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    ref = subprocess.run(
+        [*cli, *args, "--out", str(tmp_path / "ref")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert ref.returncode == 0, ref.stderr
+    ref_hash = json.loads((tmp_path / "ref" / "index.json").read_text())["content_hash"]
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [*cli, *args, "--out", str(out)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline and not list((out / SHARD_DIR).glob("ep_*.json")):
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = list((out / SHARD_DIR).glob("ep_*.json"))
+    assert 1 <= len(done) < 4, "the kill should land mid-run"
+    assert not (out / "index.json").exists()
+    res = subprocess.run(
+        [*cli, *args, "--out", str(out)], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert res.returncode == 0, res.stderr
+    assert json.loads((out / "index.json").read_text())["content_hash"] == ref_hash
