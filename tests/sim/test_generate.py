@@ -168,3 +168,25 @@ def test_sigkill_then_resume_gives_the_same_hash(tmp_path):
     )
     assert res.returncode == 0, res.stderr
     assert json.loads((out / "index.json").read_text())["content_hash"] == ref_hash
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_ray_backend_matches_local(tmp_path):
+    pytest.importorskip("ray", reason="the ray extra is not installed (make setup EXTRAS=dev,ray)")
+    cfg = fast_config()
+    local = generate(
+        "t-junction,priority-4way", 2, tmp_path / "local", seed=5, config=cfg, progress=False
+    )
+    ray_run = generate(
+        "t-junction,priority-4way",
+        2,
+        tmp_path / "ray",
+        seed=5,
+        config=cfg,
+        backend="ray",
+        workers=2,
+        progress=False,
+    )
+    assert ray_run["content_hash"] == local["content_hash"]
+    assert ray_run["samples"] == local["samples"] > 0
