@@ -18,6 +18,8 @@ COMMANDS: dict[str, str] = {
     "generate": "sim.cli:generate",
     "stats": "sim.cli:stats",
     "render": "sim.cli:render",
+    "simulate": "sim.cli:simulate",
+    "demo": "envs.demo:demo",
     "train": "drogon.cli:train_cmd",
     "evaluate": "drogon.cli:evaluate_cmd",
 }

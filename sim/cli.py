@@ -160,3 +160,39 @@ def render(dataset, sample_index, png, episode, gif) -> None:
             click.echo(gif)
     except (DatasetError, IndexError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
+
+
+@click.command()
+@click.argument("scenario_dir", type=click.Path(exists=True, file_okay=False))
+@click.option("--seconds", type=float, default=60.0, show_default=True, help="Recorded seconds.")
+@click.option("--warmup", type=float, default=30.0, show_default=True, help="Warm-up seconds.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--gui", is_flag=True, help="Watch it in sumo-gui (through traci).")
+def simulate(scenario_dir, seconds, warmup, seed, gui) -> None:
+    """Run one SUMO episode of a built scenario and summarise what was recorded.
+
+    Example: drogon-sim simulate scen/urban --seconds 60 --gui
+    """
+    import numpy as np
+
+    from scenarios.files import ScenarioFiles
+    from sim.conventions import AgentClass
+    from sim.recorder import RecordConfig, record_episode
+    from sim.runner import SumoError
+
+    try:
+        files = ScenarioFiles.load(scenario_dir)
+        tracks, ev = record_episode(
+            files, seed, RecordConfig(warmup_s=warmup, duration_s=seconds), gui=gui
+        )
+    except (FileNotFoundError, ValueError, SumoError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    present = tracks.valid.any(axis=1)
+    per_class = np.bincount(tracks.agent_class[present], minlength=len(AgentClass))
+    classes = ", ".join(f"{AgentClass(i).name.lower()} {n}" for i, n in enumerate(per_class) if n)
+    click.echo(
+        f"{files.name}: {tracks.num_frames} frames at 10 Hz, {int(present.sum())} agents "
+        f"({classes}), {int(tracks.is_ego.sum())} egos, {len(ev.collisions)} collisions, "
+        f"{len(ev.teleports)} teleports, {tracks.num_frames / max(ev.wall_s, 1e-9):,.0f} "
+        "recorded frames/s"
+    )
