@@ -120,7 +120,8 @@ def sample_one(rng: np.random.Generator, name: str) -> ScenarioSpec:
         protected_left=bool(rng.random() < 0.3),
         left_green_s=_r(rng.uniform(6.0, 12.0), 0),
     )
-    level = rng.uniform(120.0, 700.0 if big else 450.0)
+    # Busy, interactive junctions (HID selects highly interactive scenes).
+    level = rng.uniform(300.0, 900.0 if big else 650.0)
     inflow = tuple(_r(level * rng.uniform(0.5, 1.5), 0) for _ in arms)
     tr = rng.dirichlet([2.0, 5.0, 2.0])
     shares = rng.dirichlet([40.0, 3.0, 2.0, 2.5, 2.5])

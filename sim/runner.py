@@ -19,7 +19,6 @@ import numpy as np
 
 from sim.conventions import (
     DT_S,
-    centre_from_front_bumper,
     class_from_sumo_vclass,
     front_bumper_from_centre,
     sumo_angle_from_yaw,
@@ -188,6 +187,8 @@ class SumoSimulation:
                 tc.VAR_ARRIVED_VEHICLES_IDS,
                 tc.VAR_COLLIDING_VEHICLES_IDS,
                 tc.VAR_TELEPORT_STARTING_VEHICLES_IDS,
+                tc.VAR_DEPARTED_PERSONS_IDS,
+                tc.VAR_ARRIVED_PERSONS_IDS,
             ]
         )
         log.debug("started SUMO: %s", " ".join(cmd))
@@ -259,34 +260,36 @@ class SumoSimulation:
         ]
         departed += [
             self._register(p, True)
-            for p in api.simulation.getDepartedPersonIDList()
+            for p in sim.get(tc.VAR_DEPARTED_PERSONS_IDS, ())
             if p not in self._static
         ]
         arrived = tuple(sim.get(tc.VAR_ARRIVED_VEHICLES_IDS, ())) + tuple(
-            api.simulation.getArrivedPersonIDList()
+            sim.get(tc.VAR_ARRIVED_PERSONS_IDS, ())
         )
-        collisions = tuple((c.collider, c.victim) for c in api.simulation.getCollisions())
+        collisions = (
+            tuple((c.collider, c.victim) for c in api.simulation.getCollisions())
+            if sim.get(tc.VAR_COLLIDING_VEHICLES_IDS)
+            else ()
+        )
         teleports = tuple(sim.get(tc.VAR_TELEPORT_STARTING_VEHICLES_IDS, ()))
 
-        res = dict(api.vehicle.getAllSubscriptionResults())
-        res.update(api.person.getAllSubscriptionResults())
+        res = api.vehicle.getAllSubscriptionResults()
+        pres = api.person.getAllSubscriptionResults()
+        if pres:
+            res = {**res, **pres}
         ids = sorted(res, key=self._order.__getitem__)
         n = len(ids)
-        front = np.empty((n, 3))
-        angle = np.empty(n)
-        speed = np.empty(n)
-        roads = []
-        for i, vid in enumerate(ids):
-            r = res[vid]
-            front[i] = r[tc.VAR_POSITION3D]
-            angle[i] = r[tc.VAR_ANGLE]
-            speed[i] = r[tc.VAR_SPEED]
-            roads.append(r[tc.VAR_ROAD_ID])
+        rows = [res[v] for v in ids]
+        p3, ang, spd, road = tc.VAR_POSITION3D, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ROAD_ID
+        xyz = np.array([r[p3] for r in rows], dtype=np.float64).reshape(n, 3)
+        angle = np.fromiter((r[ang] for r in rows), np.float64, n)
+        speed = np.fromiter((r[spd] for r in rows), np.float64, n)
+        roads = [r[road] for r in rows]
         yaw = np.asarray(yaw_from_sumo_angle(angle), dtype=np.float64)
-        length = np.array([self._static[v].size_m[0] for v in ids])
-        xyz = front.copy()
         if n:
-            xyz[:, :2] = centre_from_front_bumper(front[:, :2], yaw, length)
+            half = 0.5 * np.fromiter((self._static[v].size_m[0] for v in ids), np.float64, n)
+            xyz[:, 0] -= half * np.cos(yaw)  # front bumper -> centre (see sim.conventions)
+            xyz[:, 1] -= half * np.sin(yaw)
         for vid in arrived:
             self._static.pop(vid, None)
             self._order.pop(vid, None)
@@ -341,3 +344,48 @@ class SumoSimulation:
                 dom.subscribe(vid, [tc.VAR_POSITION3D, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ROAD_ID])
             except Exception:  # noqa: BLE001 - agent may not exist in the restored state
                 pass
+
+    # ------------------------------------------------------------------ closed-loop helpers
+    # (used by envs/: a fast warm-up and look-ahead bookkeeping; the API above is unchanged)
+    def fast_forward(self, until_s: float) -> None:
+        """Advance to ``until_s`` in one libsumo call (no per-step frames), then
+        register and subscribe every agent present, as :meth:`step` would have.
+
+        Agents that departed and arrived within the jump are never seen; the next
+        :meth:`step`'s ``departed`` does not list the agents registered here.
+        """
+        api, tc = self.api, self._tc
+        if until_s <= self.time_s + 1e-9:
+            return
+        try:
+            api.simulationStep(float(until_s))
+        except Exception as exc:
+            raise SumoError(f"SUMO fast-forward to t={until_s:.1f} s failed: {exc}") from exc
+        present = set(api.vehicle.getIDList())
+        for vid in list(self._static):
+            if not self._static[vid].is_person and vid not in present:
+                self._static.pop(vid, None)
+                self._order.pop(vid, None)
+        for vid in api.vehicle.getIDList():
+            if vid not in self._static:
+                self._register(vid, False)
+        persons = set(api.person.getIDList())
+        for pid in list(self._static):
+            if self._static[pid].is_person and pid not in persons:
+                self._static.pop(pid, None)
+                self._order.pop(pid, None)
+        for pid in sorted(persons):
+            if pid not in self._static:
+                self._register(pid, True)
+
+    def known_agents(self) -> dict[str, AgentStatic]:
+        """Constants of every agent currently registered (a copy)."""
+        return dict(self._static)
+
+    def bookkeeping(self) -> tuple[dict, dict, int]:
+        """A copy of the per-agent bookkeeping, for :meth:`restore_bookkeeping` after a
+        :meth:`load_state` (a look-ahead that rolled forward and back)."""
+        return dict(self._static), dict(self._order), self._counter
+
+    def restore_bookkeeping(self, book: tuple[dict, dict, int]) -> None:
+        self._static, self._order, self._counter = dict(book[0]), dict(book[1]), book[2]
