@@ -19,6 +19,7 @@ COMMANDS: dict[str, str] = {
     "stats": "sim.cli:stats",
     "render": "sim.cli:render",
     "simulate": "sim.cli:simulate",
+    "export": "drogon.data.export_cli:export",
     "demo": "envs.demo:demo",
     "train": "drogon.cli:train_cmd",
     "evaluate": "drogon.cli:evaluate_cmd",

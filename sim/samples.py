@@ -52,10 +52,16 @@ class LidarRenderer:
         self._cache: OrderedDict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._maps: dict[int, StaticMapAccumulator] = {}
 
-    def _scan(self, ego: int, frame: int, static: bool = False):
+    def scan(self, ego: int, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The scan of ``ego``'s sensor at ``frame``: ``points (N, 4)`` in the sensor
+        frame, ``world_from_sensor (4, 4)``, ``static (N,)`` bool (returns off static
+        surfaces). Deterministic: seeded by (episode seed, ego row, frame)."""
+        return self._scan(ego, frame)
+
+    def _scan(self, ego: int, frame: int):
         key = (ego, frame)
         tr = self.tracks
-        if key in self._cache and not static:
+        if key in self._cache:
             self._cache.move_to_end(key)
             return self._cache[key]
         boxes = AgentBoxes.from_tracks(tr, frame)
