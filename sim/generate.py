@@ -8,6 +8,7 @@ and an interrupted run resumes with the same command.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -245,6 +246,27 @@ def _folder_bytes(root: Path) -> dict[str, bytes]:
 
 
 # ---------------------------------------------------------------------- the whole run
+_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _single_threaded_children():
+    """One BLAS/OpenMP thread per worker process: W workers use W cores, not W x cores.
+
+    Spawned children read these at start-up; the parent's own settings come back after.
+    """
+    old = {k: os.environ.get(k) for k in _THREAD_VARS}
+    os.environ.update({k: "1" for k in _THREAD_VARS})
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def _prepare_out(out: Path, meta: dict, overwrite: bool) -> None:
     if out.exists() and not out.is_dir():
         raise DatasetError(f"--out {out} exists and is not a folder")
@@ -390,7 +412,9 @@ def generate(
                 )
         elif backend == "local":
             ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            with _single_threaded_children(), ProcessPoolExecutor(
+                max_workers=workers, mp_context=ctx
+            ) as pool:
                 pending = {
                     pool.submit(
                         _worker,
@@ -439,7 +463,8 @@ def _run_ray(todo, by_name, cfg_d, shard_dir: Path, address, workers, done) -> N
     started = False
     if not ray.is_initialized():
         kw = {"address": address} if address else {"num_cpus": workers}
-        ray.init(log_to_driver=False, include_dashboard=False, **kw)
+        env = {"env_vars": {k: "1" for k in _THREAD_VARS}}
+        ray.init(log_to_driver=False, include_dashboard=False, runtime_env=env, **kw)
         started = True
     try:
         remote = ray.remote(num_cpus=1)(_ray_worker)
