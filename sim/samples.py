@@ -21,7 +21,7 @@ import numpy as np
 from scenarios.files import ScenarioFiles
 from scenarios.scene import StaticScene
 from scenarios.zones import Zones
-from sim.bev import StaticMapAccumulator, bev_window, pose4
+from sim.bev import StaticMapAccumulator, bev_window, pose4, transform_cloud
 from sim.conventions import invert_se2
 from sim.lidar import AgentBoxes, LidarConfig, LidarScene, scan_labeled, sensor_pose
 from sim.sample import SceneSample
@@ -85,10 +85,7 @@ class LidarRenderer:
             frames = np.flatnonzero(self.tracks.valid[ego])[::STATIC_MAP_EVERY]
             for f in frames:
                 pts, pose, static = self._scan(ego, int(f))
-                p = pts[static]
-                world = p.copy()
-                world[:, :3] = p[:, :3] @ pose[:3, :3].T + pose[:3, 3]
-                acc.add(world)
+                acc.add(transform_cloud(np.ascontiguousarray(pts[static]), pose))
             self._maps[ego] = acc
         return acc
 
