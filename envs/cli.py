@@ -18,6 +18,7 @@ COMMANDS: dict[str, str] = {
     "generate": "sim.cli:generate",
     "stats": "sim.cli:stats",
     "render": "sim.cli:render",
+    "closed-loop": "envs.commands:closed_loop",
     "simulate": "sim.cli:simulate",
     "export": "drogon.data.export_cli:export",
     "demo": "envs.demo:demo",

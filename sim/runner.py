@@ -277,7 +277,11 @@ class SumoSimulation:
         pres = api.person.getAllSubscriptionResults()
         if pres:
             res = {**res, **pres}
-        ids = sorted(res, key=self._order.__getitem__)
+        # A teleporting vehicle (time-to-teleport) is off the road and reports invalid
+        # 2-value positions: leave it out of the frame until it is back.
+        ids = sorted(
+            (v for v in res if len(res[v].get(tc.VAR_POSITION3D, ())) == 3), key=self._order.__getitem__
+        )
         n = len(ids)
         rows = [res[v] for v in ids]
         p3, ang, spd, road = tc.VAR_POSITION3D, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ROAD_ID

@@ -1,0 +1,220 @@
+"""Closed-loop throughput: simulated seconds per wall second, against highway-env.
+
+Runs, in one process and one after the other, for ``--repeats`` rounds of about
+``--seconds`` wall seconds each:
+
+* ``drogon_sim/Intersection-v0`` (SUMO) wrapped in :class:`envs.wrappers.PredictionObservation`
+  with Const-Vel predictions at ``--replan-hz``, driven by the ``idm`` planner and by
+  the ``prediction`` planner (decisions at 10 Hz, every SUMO step);
+* highway-env's ``intersection-v0`` with its default configuration (15 Hz
+  simulation, 1 Hz policy), idle action;
+* optionally DROGON predictions at 2 Hz (``--drogon``, needs the checkpoint);
+* for reference, SUMO stepped through :class:`sim.runner.SumoSimulation` alone (no
+  env, no planner): the ceiling any env on this runner can reach.
+
+Simulated seconds are the episodes' own time (the ego's, from insertion; highway-env:
+``1 / policy_frequency`` per step); wall time includes resets. Each env is seeded
+once and then reset without a seed, as in RL training (the SUMO env then keeps its
+traffic running between episodes, ``reuse_traffic``). The table gives the median
+over rounds, per wall second and per CPU second of this process (the machine may
+be shared), and the ratio to highway-env. One thread.
+
+Usage:
+    python bench/bench_env.py [--scenario urban-4way-signal] [--seconds 10] [--repeats 3]
+                              [--replan-hz 2] [--drogon] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+
+def run_sumo(
+    scenario: str,
+    planner: str,
+    predictor: str,
+    replan_hz: float,
+    seconds: float,
+    seed: int,
+    period: int = 1,
+) -> dict:
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+    from envs.planners import make_planner
+    from envs.wrappers import PredictionObservation
+
+    env = PredictionObservation(
+        gym.make(
+            "drogon_sim/Intersection-v0",
+            config={"scenario": scenario, "policy_period_steps": period},
+        ),
+        predictor,
+        replan_hz=replan_hz,
+    )
+    pl = make_planner(planner)
+    sim_s = 0.0
+    steps = 0
+    episodes = 0
+    try:
+        t0, c0 = time.perf_counter(), time.process_time()
+        while time.perf_counter() - t0 < seconds:
+            # Seeded once, as in RL training: later resets keep the SUMO traffic running.
+            obs, _ = env.reset(seed=seed if episodes == 0 else None)
+            pl.reset()
+            while True:
+                obs, _, term, trunc, info = env.step(pl.act(obs))
+                steps += 1
+                if term or trunc:
+                    break
+            sim_s += info["time_s"]
+            episodes += 1
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    finally:
+        env.close()
+    return {
+        "sim_s_per_wall_s": sim_s / wall,
+        "sim_s_per_cpu_s": sim_s / cpu,
+        "steps_per_s": steps / wall,
+        "episodes": episodes,
+    }
+
+
+def run_runner(scenario: str, seconds: float, seed: int) -> dict:
+    """The ceiling: SUMO and :meth:`sim.runner.SumoSimulation.step` alone, no env."""
+    from envs.scenario_source import resolve_scenario
+    from sim.runner import SumoSimulation
+
+    files = resolve_scenario(scenario)
+    steps = 0
+    wall = cpu = 0.0
+    while wall < seconds:  # 300 simulated seconds per run, inside the scenario's demand
+        with SumoSimulation(files.sumocfg, seed=seed + steps, extra_args=("--end", "1e7")) as sim:
+            sim.fast_forward(30.0)
+            t0, c0 = time.perf_counter(), time.process_time()
+            for _ in range(3000):
+                sim.step()
+            wall += time.perf_counter() - t0
+            cpu += time.process_time() - c0
+            steps += 3000
+    return {
+        "sim_s_per_wall_s": 0.1 * steps / wall,
+        "sim_s_per_cpu_s": 0.1 * steps / cpu,
+        "steps_per_s": steps / wall,
+        "episodes": 0,
+    }
+
+
+def run_highway(seconds: float, seed: int) -> dict:
+    import gymnasium as gym
+    import highway_env  # noqa: F401
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = gym.make("intersection-v0")
+    hz = env.unwrapped.config["policy_frequency"]
+    sim_s = 0.0
+    steps = 0
+    episodes = 0
+    try:
+        t0, c0 = time.perf_counter(), time.process_time()
+        env.reset(seed=seed)
+        idle = 1  # DiscreteMetaAction IDLE
+        while time.perf_counter() - t0 < seconds:
+            _, _, term, trunc, _ = env.step(idle)
+            steps += 1
+            sim_s += 1.0 / hz
+            if term or trunc:
+                episodes += 1
+                env.reset()
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    finally:
+        env.close()
+    return {
+        "sim_s_per_wall_s": sim_s / wall,
+        "sim_s_per_cpu_s": sim_s / cpu,
+        "steps_per_s": steps / wall,
+        "episodes": episodes,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scenario", default="urban-4way-signal")
+    ap.add_argument("--seconds", type=float, default=10.0, help="wall seconds per measurement")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--replan-hz", type=float, default=2.0)
+    ap.add_argument("--drogon", action="store_true", help="also DROGON predictions at 2 Hz")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+    cases = {
+        "sumo idm + const-vel": lambda: run_sumo(
+            args.scenario, "idm", "const-vel", args.replan_hz, args.seconds, args.seed
+        ),
+        "sumo prediction + const-vel": lambda: run_sumo(
+            args.scenario, "prediction", "const-vel", args.replan_hz, args.seconds, args.seed
+        ),
+        "sumo idm + const-vel, 2 Hz decisions": lambda: run_sumo(
+            args.scenario, "idm", "const-vel", args.replan_hz, args.seconds, args.seed, period=5
+        ),
+        "sumo runner alone (no env; ceiling)": lambda: run_runner(
+            args.scenario, args.seconds, args.seed
+        ),
+        "highway-env intersection-v0": lambda: run_highway(args.seconds, args.seed),
+    }
+    if args.drogon:
+        cases["sumo prediction + drogon 2 Hz"] = lambda: run_sumo(
+            args.scenario, "prediction", "drogon", 2.0, args.seconds, args.seed
+        )
+    runs: dict[str, list[dict]] = {k: [] for k in cases}
+    for _ in range(args.repeats):
+        for name, fn in cases.items():  # interleaved, so load changes hit every case alike
+            runs[name].append(fn())
+    hw_runs = runs["highway-env intersection-v0"]
+    hw = statistics.median(r["sim_s_per_wall_s"] for r in hw_runs)
+    hw_cpu = statistics.median(r["sim_s_per_cpu_s"] for r in hw_runs)
+    print(
+        "| case | sim s / wall s (median) | sim s / CPU s | env steps / s | episodes | vs highway-env (wall, CPU) |"
+    )
+    print("|---|---|---|---|---|---|")
+    out = {}
+    for name, rs in runs.items():
+        med = statistics.median(r["sim_s_per_wall_s"] for r in rs)
+        cpu = statistics.median(r["sim_s_per_cpu_s"] for r in rs)
+        sps = statistics.median(r["steps_per_s"] for r in rs)
+        eps = sum(r["episodes"] for r in rs)
+        out[name] = {
+            "sim_s_per_wall_s": med,
+            "sim_s_per_cpu_s": cpu,
+            "steps_per_s": sps,
+            "episodes": eps,
+            "vs_highway_wall": med / hw,
+            "vs_highway_cpu": cpu / hw_cpu,
+            "runs": rs,
+        }
+        print(
+            f"| {name} | {med:.1f} | {cpu:.1f} | {sps:.0f} | {eps} | {med / hw:.1f}x, {cpu / hw_cpu:.1f}x |"
+        )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"args": vars(args), "results": out, "cpu": os.cpu_count()}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

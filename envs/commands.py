@@ -1,0 +1,195 @@
+"""``drogon-sim closed-loop``: run planners x predictors over seeded scenario episodes."""
+
+from __future__ import annotations
+
+import json
+import logging
+
+import click
+
+log = logging.getLogger(__name__)
+
+
+def _names(value: str, what: str) -> tuple[str, ...]:
+    out = tuple(v.strip() for v in value.split(",") if v.strip())
+    if not out:
+        raise click.UsageError(f"--{what} needs at least one name")
+    return out
+
+
+@click.command("closed-loop")
+@click.option(
+    "--planner",
+    "planners",
+    default="idm,prediction",
+    show_default=True,
+    help="Planner name(s), comma-separated: idm, prediction, policy.",
+)
+@click.option(
+    "--predictor",
+    "predictors",
+    default="const-vel",
+    show_default=True,
+    help="Predictor name(s), comma-separated: none, const-vel, oracle, drogon.",
+)
+@click.option(
+    "--scenarios",
+    default="urban-4way-signal",
+    show_default=True,
+    help="Comma-separated presets, random:SEED specs or scenario folders.",
+)
+@click.option(
+    "--episodes",
+    default=10,
+    show_default=True,
+    type=click.IntRange(1),
+    help="Episodes per scenario.",
+)
+@click.option(
+    "--seed",
+    default=0,
+    show_default=True,
+    type=int,
+    help="Suite seed (episode seeds derive from it).",
+)
+@click.option(
+    "--workers",
+    default=1,
+    show_default=True,
+    type=click.IntRange(1),
+    help="Processes (one SUMO each).",
+)
+@click.option("--backend", type=click.Choice(["local", "ray"]), default="local", show_default=True)
+@click.option(
+    "--ray-address", default=None, help="Address of a running Ray cluster (default: start one)."
+)
+@click.option(
+    "--replan-hz",
+    default=2.0,
+    show_default=True,
+    type=float,
+    help="Predictions per simulated second.",
+)
+@click.option(
+    "--samples", "num_samples", default=6, show_default=True, type=click.IntRange(1), help="K."
+)
+@click.option(
+    "--horizon-steps",
+    default=40,
+    show_default=True,
+    type=click.IntRange(1, 100),
+    help="T at 10 Hz.",
+)
+@click.option(
+    "--checkpoint", default=None, help="DROGON checkpoint (default: checkpoints/drogon-small)."
+)
+@click.option(
+    "--policy",
+    "policy_path",
+    default=None,
+    help="Saved stable-baselines3 model for --planner policy.",
+)
+@click.option(
+    "--env-config",
+    default=None,
+    help="JSON object of env config overrides, e.g. '{\"time_limit_s\": 40}'.",
+)
+@click.option(
+    "--json",
+    "json_path",
+    default=None,
+    type=click.Path(dir_okay=False),
+    help="Write all results here.",
+)
+@click.option(
+    "--video",
+    "video_dir",
+    default=None,
+    type=click.Path(file_okay=False),
+    help="Write episode videos here.",
+)
+@click.option(
+    "--video-episodes",
+    default=1,
+    show_default=True,
+    type=click.IntRange(0),
+    help="Videos per pair.",
+)
+@click.option("--by-scenario", is_flag=True, help="Also print the table per scenario.")
+def closed_loop(
+    planners,
+    predictors,
+    scenarios,
+    episodes,
+    seed,
+    workers,
+    backend,
+    ray_address,
+    replan_hz,
+    num_samples,
+    horizon_steps,
+    checkpoint,
+    policy_path,
+    env_config,
+    json_path,
+    video_dir,
+    video_episodes,
+    by_scenario,
+) -> None:
+    """Run a closed-loop suite and print the planners x predictors table (Markdown)."""
+    from envs.config import ConfigError, IntersectionConfig
+    from envs.scenario_source import ScenarioNotFound
+    from envs.suite import SuiteConfig, SuiteError, markdown_table, run_suite, write_json
+
+    try:
+        env = json.loads(env_config) if env_config else {}
+        if not isinstance(env, dict):
+            raise click.UsageError("--env-config must be a JSON object")
+        IntersectionConfig.from_dict(env)  # reject unknown keys before any work
+        cfg = SuiteConfig(
+            planners=_names(planners, "planner"),
+            predictors=_names(predictors, "predictor"),
+            scenarios=_names(scenarios, "scenarios"),
+            episodes=episodes,
+            seed=seed,
+            replan_hz=replan_hz,
+            num_samples=num_samples,
+            horizon_steps=horizon_steps,
+            env=env,
+            predictor_kwargs={"drogon": {"checkpoint": checkpoint}} if checkpoint else {},
+            planner_kwargs={"policy": {"path": policy_path}} if policy_path else {},
+            video_dir=video_dir,
+            video_episodes=video_episodes,
+        )
+    except json.JSONDecodeError as exc:
+        raise click.UsageError(f"--env-config is not valid JSON: {exc}") from None
+    except (SuiteError, ConfigError) as exc:
+        raise click.UsageError(str(exc)) from None
+    from tqdm import tqdm
+
+    bar = tqdm(total=0, desc="closed-loop", unit="ep")
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(1)
+
+    try:
+        result = run_suite(
+            cfg, workers=workers, backend=backend, ray_address=ray_address, progress=progress
+        )
+    except (ScenarioNotFound, FileNotFoundError, SuiteError, KeyError, ValueError) as exc:
+        raise click.ClickException(str(exc).strip("'\"")) from None
+    finally:
+        bar.close()
+    click.echo(markdown_table(result["table"]))
+    if by_scenario:
+        click.echo("")
+        click.echo(markdown_table(result["by_scenario"], by_scenario=True))
+    if json_path:
+        click.echo(f"results: {write_json(result, json_path)}")
+    else:
+        click.echo(
+            json.dumps(
+                {"table": result["table"], "wall_s": result["wall_s"]}, indent=1, default=str
+            )
+        )

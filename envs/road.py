@@ -1,0 +1,419 @@
+"""The road as the closed loop sees it: ego routes, their centre-line paths, the drivable area.
+
+Built once per scenario folder from the net (``.net.xml``), the zones and the
+demand's routes (``.rou.xml``); pure numpy + ElementTree, no SUMO.
+
+* :class:`LanePath` is a polyline with arc length: the centre line the ego follows
+  along its route (lane shapes joined through the junction's internal lanes).
+* :class:`EgoRoute` is a route from one arm to another (edge ids, zones) plus the
+  arc lengths where its path enters and leaves the junction.
+* :class:`DrivableArea` is a raster of the vehicle lanes and junction shapes with
+  the distance (m) from every non-drivable cell to the nearest drivable one.
+
+World frame, metres.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from scenarios.files import ScenarioFiles
+from scenarios.netgeom import NetGeometry, read_net
+from scenarios.zones import Zones
+
+DRIVABLE_RES_M = 0.2
+"""Cell size of the drivable-area raster (m)."""
+DRIVABLE_MARGIN_M = 20.0
+"""The raster reaches this far beyond the net's bounds (m)."""
+
+
+class RoadError(ValueError):
+    """The scenario's net or routes do not give a usable ego route."""
+
+
+# ---------------------------------------------------------------------- paths
+@dataclass(frozen=True)
+class LanePath:
+    """A centre-line polyline with arc length.
+
+    Attributes:
+        xy_m: ``(P, 2)`` float64 points, world frame, metres (consecutive points distinct).
+        s_m: ``(P,)`` float64 arc length at each point, ``s_m[0] = 0``.
+        lane_ids: lanes the path runs along, in order.
+    """
+
+    xy_m: np.ndarray
+    s_m: np.ndarray
+    lane_ids: tuple[str, ...] = ()
+
+    @staticmethod
+    def from_points(xy_m: np.ndarray, lane_ids: tuple[str, ...] = ()) -> LanePath:
+        p = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+        if len(p) < 2:
+            raise RoadError(f"a path needs at least 2 points, got {len(p)}")
+        keep = np.concatenate([[True], np.linalg.norm(np.diff(p, axis=0), axis=1) > 1e-6])
+        p = p[keep]
+        if len(p) < 2:
+            raise RoadError("a path needs at least 2 distinct points")
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+        return LanePath(p, s, tuple(lane_ids))
+
+    @property
+    def length_m(self) -> float:
+        return float(self.s_m[-1])
+
+    def point_at(self, s_m: np.ndarray | float) -> np.ndarray:
+        """Points at arc lengths ``s_m`` (``(...)`` -> ``(..., 2)``); beyond the ends the
+        first/last segment is extended in a straight line."""
+        s = np.asarray(s_m, dtype=np.float64)
+        i = np.clip(np.searchsorted(self.s_m, s, side="right") - 1, 0, len(self.s_m) - 2)
+        seg = self.s_m[i + 1] - self.s_m[i]
+        t = (s - self.s_m[i]) / seg
+        return self.xy_m[i] + t[..., None] * (self.xy_m[i + 1] - self.xy_m[i])
+
+    def heading_at(self, s_m: np.ndarray | float) -> np.ndarray:
+        """Tangent direction (rad, CCW from +x) at arc lengths ``s_m``."""
+        s = np.asarray(s_m, dtype=np.float64)
+        i = np.clip(np.searchsorted(self.s_m, s, side="right") - 1, 0, len(self.s_m) - 2)
+        d = self.xy_m[i + 1] - self.xy_m[i]
+        return np.arctan2(d[..., 1], d[..., 0])
+
+    def project_near(self, xy_m: np.ndarray, s_lo_m: float, s_hi_m: float) -> tuple[float, float]:
+        """:meth:`project` of one point restricted to the part ``[s_lo_m, s_hi_m]``
+        (plain Python over the few segments there: faster than numpy for one point)."""
+        sm = self.s_m
+        i0 = max(int(np.searchsorted(sm, s_lo_m, side="right")) - 1, 0)
+        i1 = min(int(np.searchsorted(sm, s_hi_m, side="left")) + 1, len(sm))
+        i1 = max(i1, i0 + 2)
+        if i1 > len(sm):
+            i0, i1 = len(sm) - 2, len(sm)
+        pts = self.xy_m[i0:i1].tolist()
+        qx, qy = float(xy_m[0]), float(xy_m[1])
+        best = (math.inf, 0.0, 0.0)
+        for j in range(len(pts) - 1):
+            ax, ay = pts[j]
+            dx, dy = pts[j + 1][0] - ax, pts[j + 1][1] - ay
+            ll = dx * dx + dy * dy
+            rx, ry = qx - ax, qy - ay
+            t = min(max((rx * dx + ry * dy) / ll, 0.0), 1.0)
+            ex, ey = rx - t * dx, ry - t * dy
+            d2 = ex * ex + ey * ey
+            if d2 < best[0]:
+                s = float(sm[i0 + j]) + t * math.sqrt(ll)
+                best = (d2, s, math.copysign(math.sqrt(d2), dx * ry - dy * rx))
+        return best[1], best[2]
+
+    def project(self, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest point on the path.
+
+        Args:
+            xy_m: ``(..., 2)`` world points.
+
+        Returns:
+            ``s_m`` ``(...)`` arc length of the nearest path point, and ``lateral_m``
+            ``(...)`` signed distance (positive = left of the path).
+        """
+        q = np.asarray(xy_m, dtype=np.float64)
+        a = self.xy_m[:-1]  # (S, 2)
+        d = self.xy_m[1:] - a  # (S, 2)
+        ll = np.einsum("sk,sk->s", d, d)
+        rel = q[..., None, :] - a  # (..., S, 2)
+        t = np.clip(np.einsum("...sk,sk->...s", rel, d) / ll, 0.0, 1.0)  # (..., S)
+        foot = a + t[..., None] * d
+        dist2 = np.sum((q[..., None, :] - foot) ** 2, axis=-1)
+        k = np.argmin(dist2, axis=-1)  # (...)
+        tk = np.take_along_axis(t, k[..., None], -1)[..., 0]
+        s = self.s_m[k] + tk * np.sqrt(ll[k])
+        dk = d[k]
+        rk = np.take_along_axis(rel, k[..., None, None], -2)[..., 0, :]
+        cross = dk[..., 0] * rk[..., 1] - dk[..., 1] * rk[..., 0]
+        lat = np.sign(cross) * np.sqrt(np.take_along_axis(dist2, k[..., None], -1)[..., 0])
+        return s, lat
+
+
+# ---------------------------------------------------------------------- net topology
+def _lane_index(lane_id: str) -> int:
+    return int(lane_id.rsplit("_", 1)[1])
+
+
+@dataclass(frozen=True)
+class _Conn:
+    to_lane: str
+    via_lane: str  # "" when the connection has no internal lane
+
+
+def _read_lane_connections(net_path: Path) -> dict[str, list[_Conn]]:
+    """``from_lane_id -> [(to_lane_id, via_lane_id)]`` for every connection (internal too)."""
+    out: dict[str, list[_Conn]] = {}
+    for c in ET.parse(net_path).getroot().iter("connection"):
+        a = c.attrib
+        if "fromLane" not in a or "toLane" not in a:
+            continue
+        src = f"{a['from']}_{a['fromLane']}"
+        out.setdefault(src, []).append(_Conn(f"{a['to']}_{a['toLane']}", a.get("via", "")))
+    return out
+
+
+def _read_routes(routes_path: Path) -> list[tuple[str, ...]]:
+    """Edge lists of the ``<route>`` elements of a routes file (in file order)."""
+    out = []
+    for r in ET.parse(routes_path).getroot().iter("route"):
+        edges = tuple(r.attrib.get("edges", "").split())
+        if edges:
+            out.append(edges)
+    return out
+
+
+@dataclass(frozen=True)
+class EgoRoute:
+    """A route for the ego through the junction.
+
+    Attributes:
+        origin_arm: absolute zone of the arm it comes from (1..n).
+        dest_arm: absolute zone of the arm it leaves by.
+        edges: SUMO edge ids, first to last.
+    """
+
+    origin_arm: int
+    dest_arm: int
+    edges: tuple[str, ...]
+
+
+class RoadMap:
+    """Routes, lane paths and the drivable area of one built scenario.
+
+    Attributes:
+        files: the scenario folder.
+        net: the parsed net.
+        zones: the junction's zones.
+        routes: ego routes, sorted by (origin arm, dest arm).
+        drivable: the drivable area.
+    """
+
+    def __init__(self, files: ScenarioFiles) -> None:
+        self.files = files
+        self.net: NetGeometry = read_net(files.net)
+        self.zones = Zones.load(files.zones)
+        self._conns = _read_lane_connections(Path(files.net))
+        self._lane_shape: dict[str, np.ndarray] = {}
+        self._lane_width: dict[str, float] = {}
+        for e in self.net.edges.values():
+            for ln in e.lanes:
+                self._lane_shape[ln.id] = ln.shape_xy_m
+                self._lane_width[ln.id] = ln.width_m
+        self.routes = self._ego_routes()
+        if not self.routes:
+            raise RoadError(
+                f"scenario {files.name!r}: no car route runs from one arm to another "
+                f"through junction {files.junction_id!r}"
+            )
+        self.drivable = DrivableArea.from_net(self.net)
+
+    # ------------------------------------------------------------------ routes
+    def _ego_routes(self) -> list[EgoRoute]:
+        z = self.zones
+        found: dict[tuple[int, int], EgoRoute] = {}
+        for edges in _read_routes(Path(self.files.routes)):
+            if not all(e in self.net.edges and self.net.edges[e].allows_cars() for e in edges):
+                continue
+            o, d = z.arm_of_edge(edges[0]), z.arm_of_edge(edges[-1])
+            if o >= 1 and d >= 1 and o != d and edges[0] in z.arms[o - 1].incoming_edges:
+                found.setdefault((o, d), EgoRoute(o, d, edges))
+        if not found:  # imported nets without suitable routes: search the connections
+            for arm_o in z.arms:
+                for arm_d in z.arms:
+                    if arm_o.zone == arm_d.zone:
+                        continue
+                    edges = self._search(arm_o.incoming_edges, set(arm_d.outgoing_edges))
+                    if edges:
+                        found[(arm_o.zone, arm_d.zone)] = EgoRoute(arm_o.zone, arm_d.zone, edges)
+        return [found[k] for k in sorted(found)]
+
+    def _search(self, starts: tuple[str, ...], goals: set[str]) -> tuple[str, ...] | None:
+        for s in starts:
+            frontier = [(s,)]
+            seen = {s}
+            while frontier:
+                nxt = []
+                for path in frontier:
+                    if path[-1] in goals:
+                        return path
+                    for t in self.net.successors(path[-1]):
+                        if t not in seen and self.net.edges[t].allows_cars():
+                            seen.add(t)
+                            nxt.append(path + (t,))
+                frontier = nxt
+        return None
+
+    def routes_from(self, origin_arm: int) -> list[EgoRoute]:
+        return [r for r in self.routes if r.origin_arm == origin_arm]
+
+    @property
+    def origin_arms(self) -> list[int]:
+        return sorted({r.origin_arm for r in self.routes})
+
+    def edge_length_m(self, edge_id: str) -> float:
+        return self.net.edges[edge_id].length_m()
+
+    # ------------------------------------------------------------------ paths
+    def lane_sequence(self, edges: tuple[str, ...], first_lane: str | None = None) -> list[str]:
+        """Lanes (incl. internal ones) along ``edges``, starting on ``first_lane`` if given.
+
+        Lanes are planned backwards: on each edge only lanes with a chain of
+        connections to the last edge are used. If ``first_lane`` (where the ego is)
+        has no such chain, the sequence continues from the nearest lane of the same
+        edge that has one (a lane change the ego must make).
+        """
+        good: list[set[str]] = [set() for _ in edges]
+        good[-1] = {ln.id for ln in self.net.edges[edges[-1]].vehicle_lanes()}
+        for k in range(len(edges) - 2, -1, -1):
+            for ln in self.net.edges[edges[k]].vehicle_lanes():
+                if any(c.to_lane in good[k + 1] for c in self._conns.get(ln.id, [])):
+                    good[k].add(ln.id)
+            if not good[k]:
+                raise RoadError(f"no lane of edge {edges[k]!r} leads on to {edges[k + 1]!r}")
+        seq: list[str] = []
+        first = sorted(good[0], key=_lane_index)
+        if first_lane is not None and first_lane.rsplit("_", 1)[0] == edges[0]:
+            if first_lane in good[0]:
+                cur = first_lane
+            else:
+                seq.append(first_lane)
+                cur = min(first, key=lambda x: abs(_lane_index(x) - _lane_index(first_lane)))
+        else:
+            cur = first[0]
+        seq.append(cur)
+        for k in range(1, len(edges)):
+            conns = [c for c in self._conns.get(cur, []) if c.to_lane in good[k]]
+            assert conns, (cur, edges[k])
+            via = conns[0].via_lane
+            hops = 0
+            while via and hops < 8:  # internal lanes, chained through internal junctions
+                seq.append(via)
+                nxt = self._conns.get(via, [])
+                via = nxt[0].via_lane if nxt else ""
+                hops += 1
+            cur = conns[0].to_lane
+            seq.append(cur)
+        return seq
+
+    def path(self, edges: tuple[str, ...], first_lane: str | None = None) -> LanePath:
+        """The centre-line path along ``edges`` (see :meth:`lane_sequence`)."""
+        seq = self.lane_sequence(edges, first_lane)
+        pts = [self._lane_shape[ln] for ln in seq if ln in self._lane_shape]
+        return LanePath.from_points(np.concatenate(pts, axis=0), tuple(seq))
+
+    def junction_span(self, path: LanePath) -> tuple[float, float]:
+        """Arc lengths (m) where ``path`` enters and leaves the junction of interest."""
+        prefix = f":{self.zones.junction_id}_"
+        s0, s1 = None, None
+        acc = 0.0
+        for ln in path.lane_ids:
+            shape = self._lane_shape.get(ln)
+            if shape is None:
+                continue
+            seg = float(np.linalg.norm(np.diff(shape, axis=0), axis=1).sum())
+            if ln.startswith(prefix):
+                s0 = acc if s0 is None else s0
+                s1 = acc + seg
+            acc += seg
+        if s0 is None:  # no internal lane recorded: use the middle zone
+            inside = self.zones.zone_of(path.xy_m) == 0
+            if not inside.any():
+                raise RoadError("the ego path never enters the junction")
+            s0, s1 = (
+                float(path.s_m[inside.argmax()]),
+                float(path.s_m[len(inside) - 1 - inside[::-1].argmax()]),
+            )
+        return float(s0), float(s1)
+
+    def lane_width_m(self, lane_id: str) -> float:
+        return self._lane_width.get(lane_id, 3.2)
+
+
+# ---------------------------------------------------------------------- drivable area
+@dataclass(frozen=True)
+class DrivableArea:
+    """Raster of the area vehicles may drive on (vehicle lanes and junction shapes).
+
+    Attributes:
+        origin_xy_m: ``(2,)`` world coordinates of the raster's lower-left corner.
+        res_m: cell size (m).
+        outside_m: ``(H, W)`` float32 distance (m) from each cell to the nearest
+            drivable cell (0 inside); row = ``(y - origin_y) / res``.
+    """
+
+    origin_xy_m: np.ndarray
+    res_m: float
+    outside_m: np.ndarray
+
+    @staticmethod
+    def from_polygons(
+        polygons: list[np.ndarray], bounds_xy_m: np.ndarray, res_m: float = DRIVABLE_RES_M
+    ) -> DrivableArea:
+        origin = np.asarray(bounds_xy_m[0], dtype=np.float64) - DRIVABLE_MARGIN_M
+        size = np.ceil((bounds_xy_m[1] - bounds_xy_m[0] + 2 * DRIVABLE_MARGIN_M) / res_m).astype(
+            int
+        )
+        mask = np.zeros((int(size[1]), int(size[0])), np.uint8)
+        shift = 4
+        pix = [
+            np.round(((np.asarray(p) - origin) / res_m - 0.5) * (1 << shift))
+            .astype(np.int32)
+            .reshape(-1, 1, 2)
+            for p in polygons
+            if len(p) >= 3
+        ]
+        for q in pix:  # one call per polygon: a multi-polygon call fills overlaps even-odd
+            cv2.fillPoly(mask, [q], 1, lineType=cv2.LINE_8, shift=shift)
+        dist = cv2.distanceTransform((mask == 0).astype(np.uint8), cv2.DIST_L2, 5)
+        return DrivableArea(origin, float(res_m), (dist * res_m).astype(np.float32))
+
+    @staticmethod
+    def from_net(net: NetGeometry, res_m: float = DRIVABLE_RES_M) -> DrivableArea:
+        polys = []
+        for e in net.edges.values():
+            if e.function not in ("", "internal"):
+                continue
+            for ln in e.vehicle_lanes():
+                if ln.allow and not (
+                    ln.allows("passenger") or ln.allows("bus") or ln.allows("truck")
+                ):
+                    continue
+                polys.append(lane_polygon(ln.shape_xy_m, ln.width_m))
+        polys += [j.shape_xy_m for j in net.junctions.values() if len(j.shape_xy_m) >= 3]
+        return DrivableArea.from_polygons(polys, net.bounds_xy_m(), res_m)
+
+    def distance_outside_m(self, xy_m: np.ndarray) -> np.ndarray:
+        """``(..., 2)`` world points -> ``(...)`` distance (m) outside the drivable area
+        (0 on the road; points off the raster count as far outside)."""
+        xy = np.asarray(xy_m, dtype=np.float64)
+        cr = np.floor((xy - self.origin_xy_m) / self.res_m).astype(np.int64)
+        h, w = self.outside_m.shape
+        inside = (cr[..., 0] >= 0) & (cr[..., 0] < w) & (cr[..., 1] >= 0) & (cr[..., 1] < h)
+        c = np.minimum(np.maximum(cr[..., 0], 0), w - 1)
+        r = np.minimum(np.maximum(cr[..., 1], 0), h - 1)
+        return np.where(inside, self.outside_m[r, c], np.float32(1e3))
+
+
+def lane_polygon(shape_xy_m: np.ndarray, width_m: float) -> np.ndarray:
+    """``(2P, 2)`` outline of a lane: its centre line offset by half its width each side."""
+    p = np.asarray(shape_xy_m, dtype=np.float64)
+    d = np.gradient(p, axis=0) if len(p) > 2 else np.repeat(np.diff(p, axis=0), 2, axis=0)
+    n = np.stack([-d[:, 1], d[:, 0]], axis=1)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+    half = 0.5 * width_m
+    return np.concatenate([p + half * n, (p - half * n)[::-1]], axis=0)
+
+
+@functools.lru_cache(maxsize=8)
+def road_map(root: str) -> RoadMap:
+    """The :class:`RoadMap` of a scenario folder (cached per process)."""
+    return RoadMap(ScenarioFiles.load(root))

@@ -1,0 +1,406 @@
+"""Closed-loop suites: planners x predictors over seeded episodes of scenarios.
+
+Every (scenario, episode) pair has one seed, the same for every planner and
+predictor (a paired comparison). Episodes run on local worker processes (one
+SUMO per process) or on Ray; an episode's result depends only on its task, so
+both backends and any worker count give the same rows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from envs import metrics as M
+
+log = logging.getLogger(__name__)
+
+TABLE_COLUMNS = (
+    ("collision", "collision", "{:.1%}"),
+    ("at_fault_collision", "at-fault", "{:.1%}"),
+    ("route_progress", "progress", "{:.2f}"),
+    ("route_completion", "completed", "{:.1%}"),
+    ("time_to_goal_s", "time to goal s", "{:.1f}"),
+    ("min_ttc_s", "min TTC s (median)", "{:.2f}"),
+    ("drivable_area_compliance", "drivable", "{:.1%}"),
+    ("comfort", "comfort", "{:.1%}"),
+    ("score", "score", "{:.3f}"),
+)
+
+
+class SuiteError(ValueError):
+    """A suite argument is invalid; the message names it."""
+
+
+@dataclass(frozen=True)
+class SuiteConfig:
+    """What a suite runs.
+
+    Attributes:
+        planners: planner names (:data:`envs.planners.PLANNERS`).
+        predictors: predictor names (:data:`envs.predictors.ENV_PREDICTORS`).
+        scenarios: scenario strings (preset, ``random:SEED`` or folder).
+        episodes: episodes per scenario.
+        seed: suite seed (episode seeds derive from it).
+        replan_hz, num_samples, horizon_steps: the prediction wrapper's settings.
+        env: config overrides for every env (:class:`envs.config.IntersectionConfig`).
+        predictor_kwargs: per predictor name, builder keyword arguments
+            (e.g. ``{"drogon": {"checkpoint": PATH}}``).
+        planner_kwargs: per planner name, constructor keyword arguments
+            (e.g. ``{"policy": {"path": "ppo.zip"}}``).
+        video_dir: write a video of the first ``video_episodes`` episodes of each
+            (planner, predictor) pair here.
+        video_episodes: how many episodes get a video.
+    """
+
+    planners: tuple[str, ...]
+    predictors: tuple[str, ...]
+    scenarios: tuple[str, ...]
+    episodes: int = 10
+    seed: int = 0
+    replan_hz: float = 2.0
+    num_samples: int = 6
+    horizon_steps: int = 40
+    env: dict = field(default_factory=dict)
+    predictor_kwargs: dict = field(default_factory=dict)
+    planner_kwargs: dict = field(default_factory=dict)
+    video_dir: str | None = None
+    video_episodes: int = 1
+
+    def __post_init__(self) -> None:
+        from envs.planners import PLANNERS
+        from envs.predictors import ENV_PREDICTORS
+
+        for p in self.planners:
+            if p not in PLANNERS:
+                raise SuiteError(f"unknown planner {p!r}; known: {sorted(PLANNERS)}")
+        for q in self.predictors:
+            if q not in ENV_PREDICTORS:
+                raise SuiteError(f"unknown predictor {q!r}; known: {sorted(ENV_PREDICTORS)}")
+        if not self.planners or not self.predictors or not self.scenarios:
+            raise SuiteError("a suite needs at least one planner, one predictor and one scenario")
+        if self.episodes < 1:
+            raise SuiteError(f"episodes={self.episodes}: expected >= 1")
+
+
+@dataclass(frozen=True)
+class Task:
+    """One episode to run."""
+
+    planner: str
+    predictor: str
+    scenario: str
+    scenario_root: str
+    episode: int
+    seed: int
+    video: bool = False
+
+
+def episode_seed(suite_seed: int, scenario: str, episode: int) -> int:
+    """A stable 31-bit seed per (suite seed, scenario name, episode)."""
+    h = hashlib.sha256(f"{suite_seed}/{scenario}/{episode}".encode()).digest()
+    return int.from_bytes(h[:4], "little") & 0x7FFFFFFF
+
+
+def combos(cfg: SuiteConfig) -> list[tuple[str, str]]:
+    """(planner, predictor) pairs; a planner that ignores predictions runs once, with 'none'."""
+    from envs.planners import make_planner
+
+    out = []
+    for p in cfg.planners:
+        needs = getattr(make_planner(p), "needs_predictions", False) if p != "policy" else True
+        for q in cfg.predictors if needs else ("none",):
+            if (p, q) not in out:
+                out.append((p, q))
+    return out
+
+
+def plan_tasks(cfg: SuiteConfig, roots: dict[str, str]) -> list[Task]:
+    tasks = []
+    for p, q in combos(cfg):
+        n_video = 0
+        for name, root in roots.items():
+            for e in range(cfg.episodes):
+                video = cfg.video_dir is not None and n_video < cfg.video_episodes
+                n_video += int(video)
+                tasks.append(Task(p, q, name, root, e, episode_seed(cfg.seed, name, e), video))
+    return tasks
+
+
+# ---------------------------------------------------------------------- one worker
+_WORKER: dict = {}
+
+
+def _env_for(task: Task, cfg: SuiteConfig):
+    import gymnasium as gym
+
+    import envs  # noqa: F401 - registers the ids
+
+    key = task.scenario_root
+    if _WORKER.get("env_key") != key:
+        if "env" in _WORKER:
+            _WORKER.pop("env").close()
+        _WORKER["env"] = gym.make(
+            "drogon_sim/Intersection-v0",
+            config={**cfg.env, "scenario": task.scenario_root},
+            render_mode="rgb_array",
+        )
+        _WORKER["env_key"] = key
+    return _WORKER["env"]
+
+
+def _predictor_for(name: str, cfg: SuiteConfig):
+    from envs.predictors import make_env_predictor
+
+    cache = _WORKER.setdefault("predictors", {})
+    if name not in cache:
+        cache[name] = make_env_predictor(name, **cfg.predictor_kwargs.get(name, {}))
+    return cache[name]
+
+
+def run_task(task: Task, cfg: SuiteConfig) -> dict:
+    """Run one episode; returns its row (task fields, metrics, wall time)."""
+    from envs.planners import make_planner
+    from envs.wrappers import PredictionObservation
+
+    t0 = time.perf_counter()
+    base = _env_for(task, cfg)
+    env = PredictionObservation(
+        base,
+        _predictor_for(task.predictor, cfg),
+        replan_hz=cfg.replan_hz,
+        num_samples=cfg.num_samples,
+        horizon_steps=cfg.horizon_steps,
+    )
+    planner = make_planner(task.planner, **cfg.planner_kwargs.get(task.planner, {}))
+    planner.reset()
+    obs, info = env.reset(seed=task.seed)
+    frames = [base.render()] if task.video else []
+    steps = 0
+    while True:
+        obs, _, term, trunc, info = env.step(planner.act(obs))
+        steps += 1
+        if task.video:
+            frames.append(base.render())
+        if term or trunc:
+            break
+    ep = info["episode_log"]
+    row = {
+        "planner": task.planner,
+        "predictor": task.predictor,
+        "scenario": task.scenario,
+        "episode": task.episode,
+        "seed": task.seed,
+        "route": list(ep.route),
+        "termination": ep.termination,
+        "sim_s": round(ep.duration_s, 3),
+        "steps": steps,
+        "wall_s": round(time.perf_counter() - t0, 3),
+        **info["metrics"],
+    }
+    if task.video and cfg.video_dir:
+        row["video"] = str(
+            write_video(
+                frames,
+                Path(cfg.video_dir),
+                f"{task.planner}_{task.predictor}_{task.scenario}_{task.episode:03d}",
+            )
+        )
+    return row
+
+
+def _local_worker(args: tuple[Task, SuiteConfig]) -> dict:
+    return run_task(*args)
+
+
+def _ray_worker(blob: dict[str, bytes], task_d: dict, cfg_d: dict) -> dict:
+    """A Ray task without a shared filesystem: scenario files in, a row out."""
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / task_d["scenario"]
+        for rel, data in blob.items():
+            (root / rel).parent.mkdir(parents=True, exist_ok=True)
+            (root / rel).write_bytes(data)
+        cfg = SuiteConfig(**{**cfg_d, "video_dir": None})
+        task = Task(**{**task_d, "scenario_root": str(root), "video": False})
+        try:
+            return run_task(task, cfg)
+        finally:
+            if "env" in _WORKER:
+                _WORKER.pop("env").close()
+                _WORKER.pop("env_key", None)
+
+
+def write_video(frames: list[np.ndarray], out_dir: Path, stem: str) -> Path:
+    """Write frames as MP4 (if imageio's ffmpeg plugin is installed) or GIF; atomic."""
+    import imageio.v2 as imageio
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        import imageio_ffmpeg  # noqa: F401
+
+        path, kw = out_dir / f"{stem}.mp4", {"fps": 10}
+    except ImportError:
+        path, kw = out_dir / f"{stem}.gif", {"duration": 0.1, "loop": 0}
+    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
+    imageio.mimsave(tmp, frames, **kw)
+    os.replace(tmp, path)
+    return path
+
+
+# ---------------------------------------------------------------------- the suite
+def resolve_roots(scenarios: tuple[str, ...], cache_dir: str | None) -> dict[str, str]:
+    from envs.scenario_source import resolve_scenario
+
+    roots = {}
+    for s in scenarios:
+        f = resolve_scenario(s, cache_dir)
+        roots[f.name] = str(f.root)
+    return roots
+
+
+def run_suite(
+    cfg: SuiteConfig,
+    workers: int = 1,
+    backend: str = "local",
+    ray_address: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Run every task; returns ``{"config", "rows", "table", "by_scenario", "wall_s"}``.
+
+    Raises:
+        SuiteError: bad backend or worker count.
+    """
+    if backend not in ("local", "ray"):
+        raise SuiteError(f"backend={backend!r}: expected 'local' or 'ray'")
+    if workers < 1:
+        raise SuiteError(f"workers={workers}: expected >= 1")
+    t0 = time.perf_counter()
+    roots = resolve_roots(cfg.scenarios, cfg.env.get("cache_dir"))
+    tasks = plan_tasks(cfg, roots)
+    rows: list[dict] = []
+    done = 0
+
+    def _got(row: dict) -> None:
+        nonlocal done
+        rows.append(row)
+        done += 1
+        if progress is not None:
+            progress(done, len(tasks))
+
+    if backend == "ray":
+        _run_ray(tasks, cfg, roots, workers, ray_address, _got)
+    elif workers == 1:
+        try:
+            for t in tasks:
+                _got(run_task(t, cfg))
+        finally:
+            if "env" in _WORKER:
+                _WORKER.pop("env").close()
+                _WORKER.pop("env_key", None)
+    else:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        # Group tasks by scenario so a worker keeps its env; imap keeps the order.
+        with ctx.Pool(workers, maxtasksperchild=None) as pool:
+            for row in pool.imap_unordered(_local_worker, [(t, cfg) for t in tasks], chunksize=1):
+                _got(row)
+    key = lambda r: (r["planner"], r["predictor"], r["scenario"], r["episode"])  # noqa: E731
+    rows.sort(key=key)
+    return {
+        "config": dataclasses.asdict(cfg),
+        "rows": rows,
+        "table": summarize(rows),
+        "by_scenario": summarize(rows, by_scenario=True),
+        "wall_s": round(time.perf_counter() - t0, 2),
+    }
+
+
+def _run_ray(tasks, cfg, roots, workers, address, got) -> None:
+    try:
+        import ray
+    except ImportError as exc:
+        raise SuiteError("--backend ray needs Ray: pip install 'drogon-sim[ray]'") from exc
+    started = False
+    if not ray.is_initialized():
+        kw = {"address": address} if address else {"num_cpus": workers}
+        ray.init(log_to_driver=False, include_dashboard=False, **kw)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(_ray_worker)
+        blobs = {
+            name: ray.put(
+                {
+                    str(p.relative_to(root)): p.read_bytes()
+                    for p in sorted(Path(root).rglob("*"))
+                    if p.is_file()
+                }
+            )
+            for name, root in roots.items()
+        }
+        cfg_d = dataclasses.asdict(cfg)
+        refs = [remote.remote(blobs[t.scenario], dataclasses.asdict(t), cfg_d) for t in tasks]
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            got(ray.get(ready[0]))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def summarize(rows: list[dict], by_scenario: bool = False) -> list[dict]:
+    """Aggregate rows per (planner, predictor) (and scenario): :func:`envs.metrics.aggregate`."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        k = (r["planner"], r["predictor"]) + ((r["scenario"],) if by_scenario else ())
+        groups.setdefault(k, []).append({m: r.get(m) for m in M.METRICS})
+    out = []
+    for k, g in groups.items():
+        d = {"planner": k[0], "predictor": k[1]}
+        if by_scenario:
+            d["scenario"] = k[2]
+        d.update(M.aggregate(g))
+        out.append(d)
+    return out
+
+
+def markdown_table(table: list[dict], by_scenario: bool = False) -> str:
+    """The planners x predictors table in Markdown."""
+    head = ["planner", "predictor"] + (["scenario"] if by_scenario else []) + ["episodes"]
+    head += [h for _, h, _ in TABLE_COLUMNS]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    for r in table:
+        cells = (
+            [r["planner"], r["predictor"]]
+            + ([r["scenario"]] if by_scenario else [])
+            + [str(int(r["episodes"]))]
+        )
+        for key, _, fmt in TABLE_COLUMNS:
+            v = r.get(key)
+            cells.append(
+                "-" if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(v)
+            )
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_json(result: dict, path: str | Path) -> Path:
+    """Write the suite result atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(result, indent=1, sort_keys=True, default=str))
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,87 @@
+"""Closed-loop suites and the ``closed-loop`` command."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from envs.commands import closed_loop
+from envs.suite import SuiteConfig, SuiteError, combos, episode_seed, markdown_table, run_suite
+
+
+def test_config_checks_and_combos():
+    with pytest.raises(SuiteError, match="unknown planner"):
+        SuiteConfig(planners=("nope",), predictors=("none",), scenarios=("x",))
+    with pytest.raises(SuiteError, match="unknown predictor"):
+        SuiteConfig(planners=("idm",), predictors=("psychic",), scenarios=("x",))
+    cfg = SuiteConfig(
+        planners=("idm", "prediction"), predictors=("const-vel", "oracle"), scenarios=("x",)
+    )
+    assert combos(cfg) == [("idm", "none"), ("prediction", "const-vel"), ("prediction", "oracle")]
+    assert episode_seed(0, "a", 1) == episode_seed(0, "a", 1) != episode_seed(0, "a", 2)
+
+
+def test_cli_rejects_bad_input():
+    r = CliRunner().invoke(closed_loop, ["--planner", "warp-drive"])
+    assert r.exit_code == 2 and "unknown planner 'warp-drive'" in r.output
+    r = CliRunner().invoke(closed_loop, ["--env-config", '{"time_limt_s": 3}'])
+    assert r.exit_code == 2 and "time_limt_s" in r.output
+    r = CliRunner().invoke(closed_loop, ["--env-config", "{oops"])
+    assert r.exit_code == 2 and "not valid JSON" in r.output
+
+
+@pytest.mark.sumo
+def test_suite_runs_and_is_reproducible(scenario_dir, tmp_path):
+    cfg = SuiteConfig(
+        planners=("idm", "prediction"),
+        predictors=("const-vel",),
+        scenarios=(scenario_dir,),
+        episodes=2,
+        seed=5,
+        env={"warmup_s": (4.0, 6.0), "time_limit_s": 4.0},
+        horizon_steps=20,
+        num_samples=2,
+    )
+    a = run_suite(cfg)
+    b = run_suite(cfg)
+    assert len(a["rows"]) == 4
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+    assert strip(a["rows"]) == strip(b["rows"])
+    table = markdown_table(a["table"])
+    assert table.count("\n") == 3 and "| idm | none | 2 |" in table
+    # Paired: both planners see the same episode seeds.
+    seeds = {(r["planner"], r["episode"]): r["seed"] for r in a["rows"]}
+    assert seeds[("idm", 0)] == seeds[("prediction", 0)]
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_cli_local_workers_match_one_process(scenario_dir, tmp_path):
+    args = [
+        "--planner",
+        "idm",
+        "--predictor",
+        "none",
+        "--scenarios",
+        scenario_dir,
+        "--episodes",
+        "3",
+        "--env-config",
+        '{"warmup_s": [4, 6], "time_limit_s": 4}',
+    ]
+    r1 = CliRunner().invoke(closed_loop, args + ["--json", str(tmp_path / "a.json")])
+    r2 = CliRunner().invoke(
+        closed_loop,
+        args
+        + ["--workers", "2", "--json", str(tmp_path / "b.json"), "--video", str(tmp_path / "vid")],
+    )
+    assert r1.exit_code == 0, r1.output
+    assert r2.exit_code == 0, r2.output
+    rows = [json.loads((tmp_path / n).read_text())["rows"] for n in ("a.json", "b.json")]
+    drop = ("wall_s", "video")
+    assert [{k: v for k, v in r.items() if k not in drop} for r in rows[0]] == [
+        {k: v for k, v in r.items() if k not in drop} for r in rows[1]
+    ]
+    assert list((tmp_path / "vid").iterdir())
