@@ -123,34 +123,69 @@ def run_demo(out: str | Path, config: DemoConfig | None = None) -> Path:
     gif = render_episode_gif(data, 0, fig / "episode_0.gif")
     rep.image(f"figures/{gif.name}", "episode 0, top-down (egos red)")
 
-    stages = _optional_stages()
-    for stage in stages:
-        stage(out, data, cfg, rep)
+    ckpt = _checkpoint()
+    predict_stage(out, data, cfg, rep, ckpt)
+    from envs.demo_stage import closed_loop_stage
+
+    closed_loop_stage(out, cfg, rep, ckpt)
     rep.add(f"\n---\nTotal wall time {time.perf_counter() - t_all:.0f} s.\n")
     return out / "report.md"
 
 
-def _optional_stages():
-    """Prediction and closed-loop stages (registered as the packages provide them)."""
-    return [s for s in (_predict_stage, _closed_loop_stage) if s is not None]
+def predict_stage(out: Path, data: Path, cfg: DemoConfig, rep: Report, checkpoint: Path) -> dict:
+    """Evaluate the shipped checkpoint against Const-Vel on the demo data; draw predictions."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from drogon.evaluate import checkpoint_methods, const_vel_method, evaluate, markdown_tables
+    from drogon.predictor import DrogonPredictor
+    from sim.conventions import BevGrid
+    from sim.dataset import SyntheticDataset
+    from sim.render import draw_paper_style
+
+    ds = SyntheticDataset(data)
+    t = time.perf_counter()
+    methods = [const_vel_method(), *checkpoint_methods(checkpoint, k=20)]
+    results = evaluate(methods, ds, progress=False)
+    (out / "evaluation.json").write_text(json.dumps(results, indent=1))
+    rep.add(
+        "## 4. Prediction: the shipped DROGON checkpoint vs Const-Vel\n\n"
+        f"`drogon-sim evaluate --ckpt {checkpoint} --data {data} --split all` "
+        f"({len(ds)} scenes, {time.perf_counter() - t:.0f} s). These intersections were "
+        "built for the demo; the checkpoint was trained on sampled intersections.\n\n"
+        + markdown_tables(results, k=20)
+    )
+    pred = DrogonPredictor.from_checkpoint(checkpoint, mode="prob")
+    grid = BevGrid(ds[0].bev.shape[-1], float(ds.config["windows"]["grid"]["res_m"]))
+    picks = [i for i in range(len(ds)) if ds[i].num_agents >= 3][: cfg.sample_pictures]
+    picks = picks or list(range(min(cfg.sample_pictures, len(ds))))
+    fig, axes = plt.subplots(1, len(picks), figsize=(4.2 * len(picks), 4.4), dpi=110,
+                             squeeze=False)
+    for ax, i in zip(axes[0], picks, strict=True):
+        s = ds[i]
+        p = pred.predict(s, 20)
+        draw_paper_style(ax, s, grid, predictions=p.trajectories_m,
+                         title=f"sample {i}: DROGON-Prob-20")
+    fig.suptitle("20 predicted trajectories per agent (thin), past (solid), ground truth "
+                 "future (white dashed); gray = non-drivable", fontsize=9)
+    fig.tight_layout()
+    png = out / "figures" / "predictions.png"
+    fig.savefig(png)
+    plt.close(fig)
+    rep.image(f"figures/{png.name}", "DROGON-Prob-20 on demo samples, in the paper's look")
+    return results
 
 
-def _predict_stage(out: Path, data: Path, cfg: DemoConfig, rep: Report) -> None:
-    try:
-        from drogon.demo_stage import predict_stage
-    except ImportError:
-        rep.add("## 4. Prediction\n\nThe prediction stage is not available in this build.\n")
-        return
-    predict_stage(out, data, cfg, rep, SHIPPED_CHECKPOINT)
-
-
-def _closed_loop_stage(out: Path, data: Path, cfg: DemoConfig, rep: Report) -> None:
-    try:
-        from envs.demo_stage import closed_loop_stage
-    except ImportError:
-        rep.add("## 5. Closed loop\n\nThe closed-loop stage is not available in this build.\n")
-        return
-    closed_loop_stage(out, cfg, rep, SHIPPED_CHECKPOINT)
+def _checkpoint() -> Path:
+    path = SHIPPED_CHECKPOINT / "model.safetensors"
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"the shipped checkpoint {path} is missing; see checkpoints/README.md for the "
+            "command that makes it"
+        )
+    return path
 
 
 def _click_command():
