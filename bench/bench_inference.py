@@ -1,0 +1,146 @@
+"""Per-scene DROGON inference latency on CPU: Stage 1 shared by all agents vs a per-agent loop.
+
+Usage::
+
+    python bench/bench_inference.py [--config small] [--ckpt PATH] [--agents 1,4,8,16]
+                                    [--k 20] [--repeats 20] [--threads N] [--json FILE]
+
+Each measurement is a full ``DrogonPredictor.predict`` call (collate, Stage 1,
+intention, K samples per agent decoded in one batch, sub-cell argmax, 10 Hz
+interpolation) on one scene with N agents; "per-agent loop" predicts the same
+agents one at a time, so Stage 1 runs N times. Latency does not depend on the
+weights or on the scene content, so a randomly initialised model on a random
+scene is used unless ``--ckpt`` is given. Medians over ``--repeats`` runs after
+warm-up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from drogon.config import make_config
+from drogon.model import Drogon
+from drogon.predictor import DrogonPredictor
+from sim.sample import SceneSample
+
+PER_AGENT_FIELDS = (
+    "past_xy_m",
+    "past_valid",
+    "future_xy_m",
+    "future_valid",
+    "zone",
+    "dest_zone",
+    "agent_class",
+)
+
+
+def random_scene(cfg, n: int, seed: int = 0) -> SceneSample:
+    """A scene of ``n`` agents moving in random directions (content is irrelevant to latency)."""
+    rng = np.random.default_rng(seed)
+    s, tau, delta = cfg.grid_size_px, cfg.tau, cfg.delta
+    start = rng.uniform(-30, 30, (n, 1, 2))
+    vel = rng.uniform(-1, 1, (n, 1, 2))
+    past = (start + vel * np.arange(tau)[None, :, None]).astype(np.float32)
+    return SceneSample(
+        bev=rng.random((tau, 3, s, s), dtype=np.float32),
+        static_map=rng.random((1, s, s), dtype=np.float32),
+        nondrivable=(rng.random((1, s, s)) > 0.5).astype(np.float32),
+        past_xy_m=past,
+        past_valid=np.ones((n, tau), bool),
+        future_xy_m=np.zeros((n, delta, 2), np.float32),
+        future_valid=np.zeros((n, delta), bool),
+        zone=np.zeros(n, np.int64),
+        dest_zone=np.zeros(n, np.int64),
+        agent_class=np.zeros(n, np.int64),
+        world_from_local=np.eye(3),
+        meta={"scenario": "bench"},
+    )
+
+
+def one_agent(scene: SceneSample, k: int) -> SceneSample:
+    return dataclasses.replace(scene, **{f: getattr(scene, f)[k : k + 1] for f in PER_AGENT_FIELDS})
+
+
+def median_ms(fn, repeats: int, warmup: int = 3) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(1e3 * (time.perf_counter() - t))
+    return statistics.median(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--config", default="small")
+    ap.add_argument("--ckpt", default=None, help="Checkpoint to time (default: random init).")
+    ap.add_argument("--agents", default="1,4,8,16")
+    ap.add_argument("--k", type=int, default=20)
+    ap.add_argument("--mode", default="prob", choices=["prob", "best", "single"])
+    ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument("--threads", type=int, default=os.cpu_count())
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+
+    torch.set_num_threads(args.threads)
+    if args.ckpt:
+        pred = DrogonPredictor.from_checkpoint(args.ckpt, mode=args.mode)
+    else:
+        torch.manual_seed(0)
+        pred = DrogonPredictor(Drogon(make_config(args.config)), mode=args.mode)
+    cfg = pred.cfg
+    rows = []
+    for n in [int(x) for x in args.agents.split(",")]:
+        scene = random_scene(cfg, n)
+        singles = [one_agent(scene, i) for i in range(n)]
+        shared = median_ms(lambda scene=scene: pred.predict(scene, args.k), args.repeats)
+
+        def loop(singles=singles) -> None:
+            for s in singles:
+                pred.predict(s, args.k)
+
+        per_agent = median_ms(loop, max(3, args.repeats // 4), warmup=1)
+        rows.append(
+            {
+                "agents": n,
+                "shared_ms": shared,
+                "per_agent_loop_ms": per_agent,
+                "speedup": per_agent / shared,
+            }
+        )
+    print(
+        f"DROGON `{cfg.name}` ({cfg.variant}), K={args.k} ({args.mode}), "
+        f"{cfg.delta_out} heatmaps of {cfg.out_size_px}x{cfg.out_size_px}; CPU: "
+        f"{platform.processor() or platform.machine()}, torch {torch.__version__}, "
+        f"{torch.get_num_threads()} threads; median of {args.repeats} runs\n"
+    )
+    print("| Agents | Stage 1 shared (ms) | Per-agent loop (ms) | Speed-up |")
+    print("|---:|---:|---:|---:|")
+    for r in rows:
+        print(
+            f"| {r['agents']} | {r['shared_ms']:.1f} | {r['per_agent_loop_ms']:.1f} | "
+            f"{r['speedup']:.1f}x |"
+        )
+    if args.json:
+        with open(args.json + ".tmp", "w") as f:
+            json.dump(
+                {"threads": torch.get_num_threads(), "k": args.k, "config": cfg.name, "rows": rows},
+                f,
+                indent=1,
+            )
+        os.replace(args.json + ".tmp", args.json)
+
+
+if __name__ == "__main__":
+    main()

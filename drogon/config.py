@@ -1,0 +1,377 @@
+"""DROGON configuration: one frozen dataclass, two named sizes and five variants.
+
+The paper (CoRL 2020, sections 3-4 and the supplement) fixes the structure of the
+model, ``n = 25`` relation nodes, ``G = 5`` zones, the 160x160 BEV at 0.5 m and
+the loss weights ``zeta = 1``, ``eta = 0.1``, ``mu = 0.01``. Everything else
+(``tau``, ``delta``, layer sizes, heatmap sigma, optimiser, output resolution)
+is left open; the values chosen here are documented field by field below and in
+``docs``/README.
+
+Two sizes:
+
+* ``small``: trains on a 2-core CPU in well under an hour. Input rasters are
+  patchified by a stride-4 stem, heatmaps are predicted on a 40x40 grid
+  (2 m cells) every 5th frame (2 Hz, 8 heatmaps for 4 s) and the trajectory is
+  linearly interpolated back to 10 Hz from the last observed position.
+* ``paper``: GPU-sized: stride-2 stems, wider layers, heatmaps at the input
+  resolution (160x160, 0.5 m) for every frame (10 Hz, 40 heatmaps).
+
+Variants are applied with :func:`dataclasses.replace` through :func:`make_config`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from typing import Any
+
+# variant name -> field overrides (DROGON-E also sets num_goals = node_grid**2 = 25)
+VARIANTS: dict[str, dict[str, Any]] = {
+    "drogon": {},
+    "wo-intention": {"use_intention": False},
+    "wo-map": {"use_map": False},
+    "wo-penalty": {"use_penalty": False},
+    "drogon-e": {"goal_grid": True, "num_goals": 25},
+}
+
+
+@dataclass(frozen=True)
+class DrogonConfig:
+    """All hyper-parameters of one DROGON model and its training run.
+
+    Attributes:
+        name: size name (``small`` / ``paper`` / custom), for logs.
+        variant: one of :data:`VARIANTS`.
+        tau: observed frames (10 = 1 s at 10 Hz). The paper leaves tau open.
+        delta: predicted frames (40 = 4 s at 10 Hz, the paper's longest horizon).
+        dt_s: frame step of the data in seconds (10 Hz as HID).
+        grid_size_px: input BEV cells per side (paper: 160).
+        grid_res_m: input BEV cell size (paper: 0.5 m).
+        out_size_px: heatmap grid cells per side; must divide ``grid_size_px``.
+            ``small``: 40 (2 m cells), ``paper``: 160.
+        out_step: predict a heatmap every ``out_step`` frames (``delta`` must be a
+            multiple). ``small``: 5 (2 Hz), ``paper``: 1. The 10 Hz trajectory is
+            rebuilt by linear interpolation from the last observed position.
+        stem_channels: widths of the per-frame 2D conv stem. The first layer has
+            kernel = stride = ``stem_first_stride`` (a patchify layer when 4);
+            the rest are 3x3 stride 2. The stem output must be 4x the node grid.
+        stem_first_stride: stride of the stem's first layer (small: 4, paper: 2).
+        map_channels: width of the map (M) stem output, same layout as the BEV stem.
+        conv3d_channels: width of the first of the two stride-2 3D convs (time x
+            space) that turn the stem output into the 5x5 node grid; the second
+            emits ``d`` channels.
+        node_grid: nodes per side (paper: 5, so n = 25).
+        d: node feature size (after appending the node's 2 grid coordinates the
+            pair input is ``2 * (d + 2)``).
+        rel_dim: size of the relation feature r_ij = phi(v_i || v_j).
+        theta_hidden: hidden width of theta(r_ij, q^k).
+        f_dim: size of f_ij^k and of F^k.
+        m: size of the past-motion context q^k.
+        q_hidden: hidden width of the past-trajectory MLP.
+        z_dim: CVAE latent size.
+        intent_hidden: hidden width of the intention head (FC + ReLU + FC).
+        enc_channels: widths of the CVAE encoder convs over the future heatmaps.
+        dec_channels: decoder widths, one per decoder level from the seed grid
+            (``out_size_px / 2**len(dec_channels)``) up to half the output grid;
+            each level ends in a sub-pixel conv (conv to 4x channels + pixel
+            shuffle) that doubles the grid; the last one emits the logits.
+        dec_up_kernel: kernel of those sub-pixel convs (1 keeps ``small`` fast on
+            a CPU: the last one writes ``K * N * delta_out * S * S`` values).
+        skip_channels: per-level scene-context channels the decoder receives
+            (1x1 conv of the time-averaged stem features, shared by all agents).
+        decoder_uses_f: also give F^k itself to the predictor besides z*F and c
+            (the paper's text only names z masked by F and c; with a N(0, I) z the
+            masked term alone carries F only through noise, so default True).
+        heatmap_sigma_m: std of the Gaussian target heatmaps, metres.
+        num_goals: G: 5 zones (DROGON) or 25 grid cells (DROGON-E).
+        use_intention: Stage 2 and intention conditioning (False: w/o Intention,
+            deterministic: no intention head, no CVAE encoder, z = 0).
+        use_map: feed the static map M to Stage 1 (False: w/o Map).
+        use_penalty: add the three penalties to the loss (False: w/o Penalty).
+        goal_grid: goal labels from a node_grid x node_grid cell of the final
+            position (DROGON-E).
+        goal_anchor: ``scene``: the cells tile the BEV extent (16 m cells for
+            80 m; suits vehicles crossing an intersection); ``agent``: the cells
+            are ``goal_cell_m`` wide and centred on the agent's t0 position, the
+            label being the cell of the displacement (``drogon.data.goals``, for
+            pedestrians).
+        goal_cell_m: goal cell size for ``goal_anchor="agent"``.
+        zeta: penetration weight (paper: 1).
+        eta: inconsistency weight (paper: 0.1).
+        mu: dispersion weight (paper: 0.01).
+        kl_weight: weight of the KL term in -L_C (1 = the plain ELBO).
+        kl_free_bits: "free bits" (Kingma et al. 2016): each latent dimension's
+            batch-mean KL counts as at least this many nats, so the posterior does
+            not collapse onto the prior (it does within ~100 steps without: the
+            goal one-hot already tells the decoder most of the future, and then
+            Best-K samples are all alike). 0 = the plain KL.
+        epsilon_b: threshold of B(.) relative to each heatmap's peak.
+        penetration_sharpness: slope of the sigmoid standing in for the step in B.
+        teacher_forcing: condition the decoder on the ground-truth intention while
+            training (the estimate is used at test time).
+        max_agents: at most this many target agents per scene in a training batch
+            (a random subset beyond it), bounding memory.
+        optimizer: ``adamw`` (the only one implemented; the paper leaves it open).
+        lr: peak learning rate (linear warm-up, then cosine to ``lr_min_ratio``).
+        lr_min_ratio: final learning rate as a fraction of ``lr``.
+        warmup_steps: linear warm-up length.
+        weight_decay: AdamW weight decay.
+        grad_clip: max gradient norm (0 = off).
+        batch_size: scenes per step and process (each scene holds all its agents).
+        max_steps: optimiser steps of the run.
+        log_every: steps between TensorBoard scalars.
+        ckpt_every: steps between checkpoints (atomic).
+        eval_every: steps between validation passes (0 = only at the end).
+        val_batches: validation batches per pass (bounds validation time).
+        num_workers: DataLoader worker processes.
+        cache_samples: keep the training samples in memory after their first read
+            (rasters as uint8, ~0.8 MB per scene; only with ``num_workers = 0``).
+            Reading and decompressing a shard sample costs more than a training
+            step of it on a 2-core CPU.
+        split_seed: seed of the by-scenario train/val/test split.
+        split_fractions: (train, val, test) fractions of scenarios.
+        seed: seed of initialisation, data order and sampling.
+    """
+
+    name: str = "small"
+    variant: str = "drogon"
+    # data layout
+    tau: int = 10
+    delta: int = 40
+    dt_s: float = 0.1
+    grid_size_px: int = 160
+    grid_res_m: float = 0.5
+    out_size_px: int = 40
+    out_step: int = 5
+    # stage 1
+    stem_channels: tuple[int, ...] = (16, 32)
+    stem_first_stride: int = 4
+    map_channels: int = 8
+    conv3d_channels: int = 32
+    node_grid: int = 5
+    d: int = 48
+    rel_dim: int = 64
+    theta_hidden: int = 64
+    f_dim: int = 64
+    m: int = 32
+    q_hidden: int = 64
+    # stage 2 and 3
+    z_dim: int = 16
+    intent_hidden: int = 64
+    enc_channels: tuple[int, int] = (16, 32)
+    dec_channels: tuple[int, ...] = (16, 8)
+    dec_up_kernel: int = 1
+    skip_channels: int = 6
+    decoder_uses_f: bool = True
+    heatmap_sigma_m: float = 2.0
+    num_goals: int = 5
+    # variant flags
+    use_intention: bool = True
+    use_map: bool = True
+    use_penalty: bool = True
+    goal_grid: bool = False
+    goal_anchor: str = "scene"
+    goal_cell_m: float = 2.0
+    # loss
+    zeta: float = 1.0
+    eta: float = 0.1
+    mu: float = 0.01
+    kl_weight: float = 1.0
+    kl_free_bits: float = 0.1
+    epsilon_b: float = 0.1
+    penetration_sharpness: float = 50.0
+    teacher_forcing: bool = True
+    max_agents: int = 32
+    # optimisation
+    optimizer: str = "adamw"
+    lr: float = 2e-3
+    lr_min_ratio: float = 0.05
+    warmup_steps: int = 100
+    weight_decay: float = 1e-4
+    grad_clip: float = 5.0
+    batch_size: int = 8
+    max_steps: int = 6000
+    log_every: int = 20
+    ckpt_every: int = 200
+    eval_every: int = 1000
+    val_batches: int = 20
+    num_workers: int = 0
+    cache_samples: bool = True
+    split_seed: int = 0
+    split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"unknown variant {self.variant!r}; known: {sorted(VARIANTS)}")
+        if self.optimizer != "adamw":
+            raise ValueError(f"optimizer must be 'adamw', got {self.optimizer!r}")
+        if self.grid_size_px % self.out_size_px:
+            raise ValueError(
+                f"out_size_px={self.out_size_px} must divide grid_size_px={self.grid_size_px}"
+            )
+        if self.delta % self.out_step:
+            raise ValueError(f"delta={self.delta} must be a multiple of out_step={self.out_step}")
+        if self.dec_up_kernel not in (1, 3):
+            raise ValueError(f"dec_up_kernel must be 1 or 3, got {self.dec_up_kernel}")
+        levels = len(self.dec_channels)
+        if self.out_size_px % (2**levels):
+            raise ValueError(
+                f"out_size_px={self.out_size_px} must be divisible by 2**len(dec_channels)="
+                f"{2**levels}"
+            )
+        stem_down = self.stem_first_stride * 2 ** (len(self.stem_channels) - 1)
+        if self.grid_size_px // stem_down != 4 * self.node_grid:
+            raise ValueError(
+                f"the stem maps {self.grid_size_px} px to {self.grid_size_px // stem_down}; the "
+                f"two stride-2 3D convs need 4 * node_grid = {4 * self.node_grid}: adjust "
+                "stem_channels or stem_first_stride"
+            )
+        if self.goal_grid and self.num_goals != self.node_grid**2:
+            raise ValueError(
+                f"goal_grid needs num_goals = node_grid**2 = {self.node_grid**2}, "
+                f"got {self.num_goals}"
+            )
+        if self.goal_anchor not in ("scene", "agent"):
+            raise ValueError(f"goal_anchor must be 'scene' or 'agent', got {self.goal_anchor!r}")
+        if len(self.split_fractions) != 3 or abs(sum(self.split_fractions) - 1.0) > 1e-6:
+            raise ValueError(
+                f"split_fractions must be 3 numbers summing to 1, got {self.split_fractions}"
+            )
+        for name in ("tau", "delta", "batch_size", "max_steps", "z_dim", "d", "m"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+
+    # derived sizes -------------------------------------------------------
+    @property
+    def delta_out(self) -> int:
+        """Number of predicted heatmaps (``delta / out_step``)."""
+        return self.delta // self.out_step
+
+    @property
+    def out_res_m(self) -> float:
+        """Heatmap cell size in metres."""
+        return self.grid_size_px * self.grid_res_m / self.out_size_px
+
+    @property
+    def extent_m(self) -> float:
+        """Side length of the BEV and heatmap grids, metres."""
+        return self.grid_size_px * self.grid_res_m
+
+    @property
+    def generative(self) -> bool:
+        """True when the model has a CVAE (every variant except w/o Intention)."""
+        return self.use_intention
+
+    # (de)serialisation ----------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able dict of all fields (tuples become lists)."""
+        return {
+            k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DrogonConfig:
+        """Build a config from a dict; unknown keys are rejected by name."""
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - set(fields))
+        if unknown:
+            raise ValueError(f"unknown DrogonConfig keys {unknown}; known: {sorted(fields)}")
+        kwargs = {}
+        for key, value in data.items():
+            default = fields[key].default
+            kwargs[key] = tuple(value) if isinstance(default, tuple) else value
+        return cls(**kwargs)
+
+    @classmethod
+    def from_json(cls, text: str) -> DrogonConfig:
+        return cls.from_dict(json.loads(text))
+
+
+SMALL = DrogonConfig()
+
+PAPER = DrogonConfig(
+    name="paper",
+    out_size_px=160,
+    out_step=1,
+    stem_channels=(32, 64, 64),
+    stem_first_stride=2,
+    map_channels=16,
+    conv3d_channels=64,
+    d=96,
+    rel_dim=128,
+    theta_hidden=128,
+    f_dim=128,
+    m=64,
+    q_hidden=128,
+    z_dim=32,
+    intent_hidden=128,
+    enc_channels=(32, 64),
+    dec_channels=(64, 48, 32, 16),
+    dec_up_kernel=3,
+    skip_channels=8,
+    heatmap_sigma_m=1.0,
+    lr=1e-3,
+    batch_size=16,
+    max_steps=40000,
+    ckpt_every=1000,
+    eval_every=2000,
+    num_workers=8,
+    cache_samples=False,
+)
+
+CONFIGS: dict[str, DrogonConfig] = {"small": SMALL, "paper": PAPER}
+
+# human-readable method names used in the result tables
+VARIANT_TITLES: dict[str, str] = {
+    "drogon": "DROGON",
+    "wo-intention": "w/o Intention",
+    "wo-map": "w/o Map",
+    "wo-penalty": "w/o Penalty",
+    "drogon-e": "DROGON-E",
+}
+
+
+def make_config(
+    size: str = "small", variant: str = "drogon", overrides: dict[str, Any] | None = None
+) -> DrogonConfig:
+    """A named size with a variant and optional field overrides applied.
+
+    Raises:
+        ValueError: unknown size, variant or override key.
+    """
+    if size not in CONFIGS:
+        raise ValueError(f"unknown config {size!r}; known: {sorted(CONFIGS)}")
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown variant {variant!r}; known: {sorted(VARIANTS)}")
+    changes: dict[str, Any] = {"variant": variant, **VARIANTS[variant]}
+    base = CONFIGS[size].to_dict()
+    merged = {**base, **changes, **(overrides or {})}
+    return DrogonConfig.from_dict(merged)
+
+
+def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """Parse ``key=value`` strings (values as JSON, else strings) against the fields.
+
+    Raises:
+        ValueError: malformed item or unknown key (named).
+    """
+    fields = {f.name: f for f in dataclasses.fields(DrogonConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--set expects key=value, got {item!r}")
+        key, raw = item.split("=", 1)
+        key = key.strip()
+        if key not in fields:
+            raise ValueError(f"unknown config key {key!r} in --set; known: {sorted(fields)}")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        out[key] = value
+    return out

@@ -1,0 +1,633 @@
+"""The DROGON model (Choi et al., CoRL 2020), read top to bottom.
+
+Building blocks first, then the three stages, then the model:
+
+1. Relational inference: a per-frame 2D conv stem over the tau BEV images (plus a
+   stem over the map M, dropped in w/o Map), two stride-2 3D convs over
+   time x space -> a 5x5 grid of d-dim nodes (n = 25); all n^2 ordered pairs
+   v_i || v_j -> phi -> r_ij; theta(r_ij, q^k) -> f_ij^k; F^k = mean_ij f_ij^k.
+   Everything up to r_ij runs once per scene; only theta depends on the agent.
+2. Intention estimation: FC + ReLU + FC over F^k -> logits over G goals.
+3. Behaviour reasoning (CVAE): c = q || onehot(g); encoder Q(z | H, c) over
+   the ground-truth future heatmaps at training; z ~ N(0, I) at test; z is
+   masked (element-wise) by a projection of F^k in both; a conv predictor turns
+   [z * P(F), c, F] into delta_out heatmaps; Y = sub-cell argmax of each.
+
+Documented choices the paper leaves open (see also ``drogon.config``):
+
+* Nodes get their normalised (x, y) grid coordinate appended before phi.
+* phi's first layer on v_i || v_j is computed as W_a v_i + W_b v_j (the same
+  linear map, split), so the n^2 pair inputs are never materialised.
+* theta(r, q) = ReLU(W_2 ReLU(W_r r + W_q q + b_1) + b_2): W_r r is computed once
+  per scene and shared by its agents. F^k averages f_ij^k over the n^2 pairs
+  (the paper's sum divided by the constant n^2, to keep activations O(1)).
+* q^k is an MLP over the flattened past: per frame the position / (extent/2),
+  the velocity / 20 m/s and the valid flag (invalid frames are zero).
+* The predictor also sees, at each decoder level, relative-coordinate channels
+  (cell centre minus the agent's position at t0, / (extent/2)) and a 1x1 conv of
+  the time-averaged Stage-1 stem features (the scene, shared by its agents).
+* Teacher forcing: the decoder is conditioned on the ground-truth goal while
+  training (on the estimate where the label is unknown), on the estimate at test.
+* The single-modal prediction uses z = 0 (the prior's mean) on the arg-max goal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from drogon import losses
+from drogon.batching import SceneBatch
+from drogon.config import DrogonConfig
+from drogon.heatmaps import (
+    cell_centres_m,
+    downsample_mask,
+    subcell_argmax,
+    subcell_argmax_phase,
+    target_distributions,
+)
+from drogon.sampling import allot_goals
+
+SPEED_SCALE_MPS = 20.0
+"""Velocities are divided by this before entering the past-motion encoder."""
+
+# ----------------------------------------------------------------------------- blocks
+
+
+class Stem2d(nn.Module):
+    """Strided 2D convs: first layer kernel = stride = ``first_stride`` (3x3 s2 if 2)."""
+
+    def __init__(self, in_ch: int, channels: tuple[int, ...], first_stride: int) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        if first_stride == 2:
+            layers += [nn.Conv2d(in_ch, channels[0], 3, stride=2, padding=1), nn.ReLU()]
+        else:
+            layers += [nn.Conv2d(in_ch, channels[0], first_stride, stride=first_stride), nn.ReLU()]
+        for c_in, c_out in zip(channels[:-1], channels[1:], strict=True):
+            layers += [nn.Conv2d(c_in, c_out, 3, stride=2, padding=1), nn.ReLU()]
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+class Pointwise(nn.Module):
+    """A 1x1 convolution computed as a batched matmul.
+
+    Same maths as ``nn.Conv2d(in_ch, out_ch, 1, bias=bias)``; oneDNN's 1x1
+    convolution with few channels is several times slower on CPUs than a matmul
+    when the output is large (``K * N`` decoder samples).
+    """
+
+    def __init__(self, in_ch: int, out_ch: int, bias: bool = True) -> None:
+        super().__init__()
+        conv = nn.Conv2d(in_ch, out_ch, 1, bias=bias)  # for its default initialisation
+        self.weight = nn.Parameter(conv.weight.detach().reshape(out_ch, in_ch).clone())
+        self.bias = nn.Parameter(conv.bias.detach().clone()) if bias else None
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        m, c, h, w = x.shape
+        w_b = self.weight.expand(m, -1, -1)  # (M, out, c), a view (matmul would copy)
+        x3 = x.reshape(m, c, h * w)  # (M, c, h*w)
+        if self.bias is None:
+            y = torch.bmm(w_b, x3)  # (M, out, h*w)
+        else:
+            y = torch.baddbmm(self.bias[None, :, None], w_b, x3)  # (M, out, h*w)
+        return y.reshape(m, -1, h, w)  # (M, out, h, w)
+
+
+def mlp(sizes: list[int], last_relu: bool = False) -> nn.Sequential:
+    """Linear layers with ReLU between them (and after the last if asked)."""
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2 or last_relu:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+def goal_cell_labels(
+    future_xy_m: torch.Tensor,
+    future_valid: torch.Tensor,
+    last_xy_m: torch.Tensor,
+    cfg: DrogonConfig,
+) -> torch.Tensor:
+    """DROGON-E goals: the grid cell (``row * g + col``) of the last valid future point.
+
+    ``goal_anchor="scene"``: g x g cells tiling the BEV extent. ``"agent"``:
+    ``goal_cell_m`` cells centred on the t0 position, applied to the displacement
+    (the math of :func:`drogon.data.goals.grid_goal_from_displacement`). Rows
+    count from +y down, columns from -x, as the raster; outside points clip to
+    the border cells.
+
+    Args:
+        future_xy_m: ``(A, delta, 2)``; future_valid: ``(A, delta)``; last_xy_m: ``(A, 2)``.
+
+    Returns:
+        ``(A,)`` int64 in ``0 .. g*g - 1``, -1 where no future point is valid.
+    """
+    g = cfg.node_grid
+    t = torch.arange(future_valid.shape[1], device=future_valid.device)
+    last = torch.where(future_valid, t, -1).amax(-1)  # (A,)
+    xy = future_xy_m[torch.arange(len(last)), last.clamp_min(0)]  # (A, 2)
+    if cfg.goal_anchor == "agent":
+        xy, half, cell = xy - last_xy_m, 0.5 * g * cfg.goal_cell_m, cfg.goal_cell_m
+    else:
+        half, cell = 0.5 * cfg.extent_m, cfg.extent_m / g
+    col = torch.floor((xy[:, 0] + half) / cell).long().clamp(0, g - 1)
+    row = torch.floor((half - xy[:, 1]) / cell).long().clamp(0, g - 1)
+    return torch.where(last >= 0, row * g + col, -1)
+
+
+def interpolation_matrix(delta: int, out_step: int) -> torch.Tensor:
+    """``(delta, delta/out_step + 1)`` weights mapping [X_t0, Y_1..Y_T] to 10 Hz frames.
+
+    Frame ``f`` (1-based, t0 + f) lies between anchors ``s = (f-1) // out_step`` and
+    ``s + 1`` (anchor 0 is the observed position at t0), linearly.
+    """
+    t_out = delta // out_step
+    w = torch.zeros(delta, t_out + 1)
+    for f in range(1, delta + 1):
+        s = (f - 1) // out_step
+        alpha = (f - s * out_step) / out_step
+        w[f - 1, s] = 1.0 - alpha
+        w[f - 1, s + 1] = alpha
+    return w
+
+
+@dataclass
+class Stage1Out:
+    """Per-scene features shared by all agents of the scene.
+
+    Attributes:
+        rel: ``(B, n*n, theta_hidden)`` W_r r_ij (theta's agent-free half).
+        scene_ctx: ``(B, C, S1, S1)`` time-averaged stem features (decoder skips).
+    """
+
+    rel: torch.Tensor
+    scene_ctx: torch.Tensor
+
+
+# ----------------------------------------------------------------------------- stage 1
+
+
+class RelationalInference(nn.Module):
+    """Stage 1: BEV (+ map) -> nodes -> phi over all pairs -> W_r r_ij; theta per agent."""
+
+    def __init__(self, cfg: DrogonConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.bev_stem = Stem2d(3, cfg.stem_channels, cfg.stem_first_stride)
+        c_in = cfg.stem_channels[-1]
+        if cfg.use_map:
+            self.map_stem = Stem2d(
+                1, (*cfg.stem_channels[:-1], cfg.map_channels), cfg.stem_first_stride
+            )
+            c_in += cfg.map_channels
+        self.ctx_channels = c_in
+        self.conv3d = nn.Sequential(
+            nn.Conv3d(c_in, cfg.conv3d_channels, 3, stride=(1, 2, 2), padding=1),
+            nn.ReLU(),
+            nn.Conv3d(cfg.conv3d_channels, cfg.d, 3, stride=(2, 2, 2), padding=1),
+            nn.ReLU(),
+        )
+        g = cfg.node_grid
+        ys, xs = torch.meshgrid(torch.arange(g), torch.arange(g), indexing="ij")
+        coords = torch.stack([(xs + 0.5) / g * 2 - 1, 1 - (ys + 0.5) / g * 2], -1)  # (g, g, 2)
+        self.register_buffer("node_xy", coords.reshape(g * g, 2).float(), persistent=False)
+        node_dim = cfg.d + 2
+        # phi(v_i || v_j): first layer split into its v_i and v_j halves
+        self.phi_i = nn.Linear(node_dim, cfg.rel_dim)
+        self.phi_j = nn.Linear(node_dim, cfg.rel_dim, bias=False)
+        self.phi_out = nn.Linear(cfg.rel_dim, cfg.rel_dim)
+        # theta(r, q): W_r r + W_q q -> ReLU -> W_2 -> ReLU
+        self.theta_r = nn.Linear(cfg.rel_dim, cfg.theta_hidden)
+        self.theta_q = nn.Linear(cfg.m, cfg.theta_hidden, bias=False)
+        self.theta_out = nn.Linear(cfg.theta_hidden, cfg.f_dim)
+
+    def scene(self, bev: torch.Tensor, static_map: torch.Tensor) -> Stage1Out:
+        """The agent-free part, once per scene.
+
+        Args:
+            bev: ``(B, tau, 3, H, W)``; static_map: ``(B, 1, H, W)``.
+        """
+        b, tau = bev.shape[:2]
+        x = self.bev_stem(bev.flatten(0, 1))  # (B*tau, C, S1, S1)
+        x = x.reshape(b, tau, *x.shape[1:]).transpose(1, 2)  # (B, C, tau, S1, S1)
+        if self.cfg.use_map:
+            mfeat = self.map_stem(static_map)  # (B, Cm, S1, S1)
+            mfeat = mfeat[:, :, None].expand(-1, -1, tau, -1, -1)  # (B, Cm, tau, S1, S1)
+            x = torch.cat([x, mfeat], dim=1)  # (B, C+Cm, tau, S1, S1)
+        scene_ctx = x.mean(dim=2)  # (B, C', S1, S1)
+        v = self.conv3d(x).mean(dim=2)  # (B, d, g, g)
+        v = v.flatten(2).transpose(1, 2)  # (B, n, d)
+        v = torch.cat([v, self.node_xy.expand(b, -1, -1)], dim=-1)  # (B, n, d+2)
+        h = self.phi_i(v)[:, :, None] + self.phi_j(v)[:, None, :]  # (B, n, n, rel)
+        r = self.phi_out(F.relu(h)).flatten(1, 2)  # (B, n*n, rel)
+        return Stage1Out(rel=self.theta_r(F.relu(r)), scene_ctx=scene_ctx)
+
+    def agents(self, s1: Stage1Out, scene_idx: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        """F^k for each agent: ``scene_idx (A,)``, ``q (A, m)`` -> ``(A, f_dim)``."""
+        h = s1.rel[scene_idx] + self.theta_q(q)[:, None, :]  # (A, n*n, theta_hidden)
+        f = F.relu(self.theta_out(F.relu(h)))  # (A, n*n, f_dim)
+        return f.mean(dim=1)  # (A, f_dim)
+
+
+class PastEncoder(nn.Module):
+    """q^k: an MLP over the target's past positions, velocities and valid flags."""
+
+    def __init__(self, cfg: DrogonConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.net = mlp([cfg.tau * 5, cfg.q_hidden, cfg.m], last_relu=True)
+
+    def forward(self, past_xy_m: torch.Tensor, past_valid: torch.Tensor) -> torch.Tensor:
+        """``(A, tau, 2)``, ``(A, tau)`` -> ``(A, m)``."""
+        v = past_valid.float()[..., None]  # (A, tau, 1)
+        pos = past_xy_m / (0.5 * self.cfg.extent_m) * v  # (A, tau, 2)
+        step = past_xy_m[:, 1:] - past_xy_m[:, :-1]  # (A, tau-1, 2)
+        both = v[:, 1:] * v[:, :-1]
+        vel = step / (self.cfg.dt_s * SPEED_SCALE_MPS) * both  # (A, tau-1, 2)
+        vel = torch.cat([torch.zeros_like(vel[:, :1]), vel], dim=1)  # (A, tau, 2)
+        x = torch.cat([pos, vel, v], dim=-1)  # (A, tau, 5)
+        return self.net(x.flatten(1))  # (A, m)
+
+
+# ----------------------------------------------------------------------------- stage 3
+
+
+class PosteriorEncoder(nn.Module):
+    """Q(z | H, c): convs over the future heatmaps, then [features, c] -> (mu, logvar)."""
+
+    def __init__(self, cfg: DrogonConfig, c_dim: int) -> None:
+        super().__init__()
+        e0, e1 = cfg.enc_channels
+        self.conv = nn.Sequential(
+            nn.Conv2d(cfg.delta_out, e0, 4, stride=4),
+            nn.ReLU(),
+            nn.Conv2d(e0, e1, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.AdaptiveAvgPool2d(5),
+        )
+        self.head = mlp([e1 * 25 + c_dim, 2 * cfg.z_dim * 2, 2 * cfg.z_dim])
+
+    def forward(self, heat: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``heat (A, T, S, S)`` (peak-normalised targets), ``c (A, c_dim)`` -> mu, logvar ``(A, z)``."""
+        h = self.conv(heat).flatten(1)  # (A, e1*25)
+        mu, logvar = self.head(torch.cat([h, c], dim=-1)).chunk(2, dim=-1)  # (A, z) x2
+        return mu, logvar.clamp(-8.0, 8.0)
+
+
+class HeatmapDecoder(nn.Module):
+    """P(H | z, c): a seed grid from the conditioning vector, upsampled to the heatmaps.
+
+    Level i (resolution ``r_i = s0 * 2**i``) applies a 3x3 conv to the features
+    concatenated with the agent's relative-coordinate channels and the scene
+    skips, then a sub-pixel conv (to 4x the next width, pixel shuffle) doubles
+    the grid; the last level emits the ``delta_out`` heatmap logits.
+
+    Two exact rearrangements keep K samples per agent cheap:
+
+    * The 3x3 conv over the concatenation is the sum of its two channel
+      groups: the context group is computed once per *agent*
+      (:meth:`agent_context`), the feature group once per *sample*.
+    * The last pixel shuffle is left to the caller: :meth:`forward` returns the
+      logits in *phase layout* ``(M, T, 2, 2, S/2, S/2)`` where fine cell
+      ``(2h + i, 2w + j)`` is ``[..., i, j, h, w]``; :func:`phase_to_grid` turns
+      it into ``(M, T, S, S)`` and :func:`drogon.heatmaps.subcell_argmax_phase`
+      finds the maxima without the copy.
+    """
+
+    def __init__(self, cfg: DrogonConfig, u_dim: int, ctx_channels: int) -> None:
+        super().__init__()
+        self.cfg = cfg
+        chans = cfg.dec_channels
+        self.s0 = cfg.out_size_px // 2 ** len(chans)
+        self.seed = nn.Linear(u_dim, chans[0] * self.s0**2)
+        self.skips = nn.ModuleList(nn.Conv2d(ctx_channels, cfg.skip_channels, 1) for _ in chans)
+        self.conv_x = nn.ModuleList(nn.Conv2d(c, c, 3, padding=1) for c in chans)
+        self.conv_ctx = nn.ModuleList(
+            nn.Conv2d(2 + cfg.skip_channels, c, 3, padding=1, bias=False) for c in chans
+        )
+        outs = [*chans[1:], cfg.delta_out]
+        # the last layer has no bias: a constant per heatmap changes neither the
+        # spatial softmax nor the arg-max
+        self.ups = nn.ModuleList(
+            Pointwise(c, 4 * o, bias=i < len(chans) - 1)
+            if cfg.dec_up_kernel == 1
+            else nn.Conv2d(c, 4 * o, 3, padding=1, bias=i < len(chans) - 1)
+            for i, (c, o) in enumerate(zip(chans, outs, strict=True))
+        )
+        self.levels = [self.s0 * 2**i for i in range(len(chans))]
+
+    def scene_skips(self, scene_ctx: torch.Tensor) -> list[torch.Tensor]:
+        """Per-scene skip maps, one per level: ``(B, skip, r_i, r_i)``."""
+        out = []
+        for conv, r in zip(self.skips, self.levels, strict=True):
+            ctx = F.interpolate(scene_ctx, size=(r, r), mode="bilinear", align_corners=False)
+            out.append(conv(ctx))
+        return out
+
+    def agent_context(
+        self, last_xy_m: torch.Tensor, skips: list[torch.Tensor], scene_of_agent: torch.Tensor
+    ) -> list[torch.Tensor]:
+        """Per-agent context terms, one per level: ``(A, C_i, r_i, r_i)``.
+
+        The context is the relative coordinates (cell centre minus the agent's t0
+        position, / (extent/2)) and the scene skips of the agent's scene.
+        """
+        out = []
+        half = 0.5 * self.cfg.extent_m
+        for conv, skip, r in zip(self.conv_ctx, skips, self.levels, strict=True):
+            cc = cell_centres_m(r, self.cfg.extent_m / r, last_xy_m.device)  # (r, r, 2)
+            rel = (cc[None] - last_xy_m[:, None, None, :]) / half  # (A, r, r, 2)
+            ctx = torch.cat(
+                [rel.permute(0, 3, 1, 2), skip[scene_of_agent]], dim=1
+            )  # (A, 2+k, r, r)
+            out.append(conv(ctx))  # (A, C_i, r, r)
+        return out
+
+    def forward(self, u: torch.Tensor, context: list[torch.Tensor], per_agent: int) -> torch.Tensor:
+        """Decode ``M = A * per_agent`` samples at once.
+
+        Args:
+            u: ``(M, u_dim)`` conditioning vectors, the samples of each agent contiguous
+                (rows ``a * per_agent .. (a + 1) * per_agent - 1`` belong to agent ``a``).
+            context: per level ``(A, C_i, r_i, r_i)`` from :meth:`agent_context`.
+            per_agent: samples per agent.
+
+        Returns:
+            ``(M, T, 2, 2, S/2, S/2)`` heatmap logits in phase layout.
+        """
+        m = len(u)
+        a = m // per_agent
+        x = self.seed(u).reshape(m, -1, self.s0, self.s0)  # (M, C0, s0, s0)
+        last = len(self.ups) - 1
+        for i, (conv, up) in enumerate(zip(self.conv_x, self.ups, strict=True)):
+            x = conv(x)  # (M, C_i, r, r)
+            r = x.shape[-1]
+            x = x.view(a, per_agent, -1, r, r) + context[i][:, None]  # (A, K, C_i, r, r)
+            x = F.relu_(x).view(m, -1, r, r)  # (M, C_i, r, r)
+            x = up(x)  # (M, 4*C_next, r, r)
+            if i < last:
+                x = F.relu_(F.pixel_shuffle(x, 2))  # (M, C_next, 2r, 2r)
+        r = x.shape[-1]
+        return x.reshape(m, self.cfg.delta_out, 2, 2, r, r)  # (M, T, 2, 2, S/2, S/2)
+
+
+def phase_to_grid(phase: torch.Tensor) -> torch.Tensor:
+    """Phase layout ``(..., 2, 2, h, w)`` -> grid ``(..., 2h, 2w)`` (the pixel shuffle)."""
+    *lead, _, _, h, w = phase.shape
+    x = phase.permute(*range(len(lead)), -2, -4, -1, -3)  # (..., h, 2, w, 2)
+    return x.reshape(*lead, 2 * h, 2 * w)
+
+
+# ----------------------------------------------------------------------------- model
+
+
+@dataclass
+class AgentSet:
+    """The flattened target agents of a batch (``A`` rows).
+
+    Attributes:
+        scene: ``(A,)`` scene index in the batch; slot: ``(A,)`` agent index in the scene.
+        past_xy_m, past_valid, future_xy_m, future_valid: per agent, as in SceneBatch.
+        last_xy_m: ``(A, 2)`` position at t0; speed0_mps: ``(A,)`` observed speed at t0.
+        label: ``(A,)`` goal label in ``0..G-1`` or -1.
+    """
+
+    scene: torch.Tensor
+    slot: torch.Tensor
+    past_xy_m: torch.Tensor
+    past_valid: torch.Tensor
+    future_xy_m: torch.Tensor
+    future_valid: torch.Tensor
+    last_xy_m: torch.Tensor
+    speed0_mps: torch.Tensor
+    label: torch.Tensor
+
+
+class Drogon(nn.Module):
+    """DROGON: relational inference, intention estimation and CVAE behaviour reasoning."""
+
+    def __init__(self, cfg: DrogonConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.stage1 = RelationalInference(cfg)
+        self.past = PastEncoder(cfg)
+        g = cfg.num_goals if cfg.use_intention else 0
+        c_dim = cfg.m + g
+        if cfg.use_intention:
+            self.intent = mlp([cfg.f_dim, cfg.intent_hidden, cfg.num_goals])
+            self.posterior = PosteriorEncoder(cfg, c_dim)
+            self.f_mask = nn.Linear(cfg.f_dim, cfg.z_dim)
+        u_dim = c_dim + (cfg.z_dim if cfg.use_intention else 0)
+        u_dim += cfg.f_dim if cfg.decoder_uses_f else 0
+        self.decoder = HeatmapDecoder(cfg, u_dim, self.stage1.ctx_channels)
+        self.register_buffer(
+            "interp", interpolation_matrix(cfg.delta, cfg.out_step), persistent=False
+        )
+
+    # -- shared pieces ---------------------------------------------------------
+    def gather_agents(self, batch: SceneBatch) -> AgentSet:
+        """Flatten the batch's target agents (observed at t0) into rows."""
+        scene, slot = torch.nonzero(batch.targets, as_tuple=True)  # (A,), (A,)
+        past = batch.past_xy_m[scene, slot]  # (A, tau, 2)
+        pv = batch.past_valid[scene, slot]  # (A, tau)
+        fut = batch.future_xy_m[scene, slot]  # (A, delta, 2)
+        fv = batch.future_valid[scene, slot]  # (A, delta)
+        last = past[:, -1]  # (A, 2)
+        both = pv[:, -1] & pv[:, -2] if pv.shape[1] > 1 else pv[:, -1] & False
+        speed0 = torch.linalg.norm(past[:, -1] - past[:, -2], dim=-1) / self.cfg.dt_s
+        speed0 = torch.where(both, speed0, torch.zeros_like(speed0))
+        if self.cfg.goal_grid:
+            label = goal_cell_labels(fut, fv, last, self.cfg)
+        else:
+            label = batch.zone[scene, slot]
+            label = torch.where((label >= 0) & (label < self.cfg.num_goals), label, -1)
+        return AgentSet(scene, slot, past, pv, fut, fv, last, speed0, label)
+
+    def encode(self, batch: SceneBatch, ag: AgentSet):
+        """Stage 1 and 2: (stage1 output, q (A, m), F (A, f), goal logits (A, G) or None)."""
+        s1 = self.stage1.scene(batch.bev, batch.static_map)
+        q = self.past(ag.past_xy_m, ag.past_valid)  # (A, m)
+        feat = self.stage1.agents(s1, ag.scene, q)  # (A, f)
+        logits = self.intent(feat) if self.cfg.use_intention else None
+        return s1, q, feat, logits
+
+    def conditioning(
+        self, q: torch.Tensor, feat: torch.Tensor, goal: torch.Tensor | None, z: torch.Tensor | None
+    ) -> torch.Tensor:
+        """u = [z * P(F), q, onehot(g), F] for ``M`` samples (already expanded to M rows)."""
+        parts = []
+        if self.cfg.use_intention:
+            assert z is not None and goal is not None
+            parts += [z * self.f_mask(feat), q, F.one_hot(goal, self.cfg.num_goals).float()]
+        else:
+            parts.append(q)
+        if self.cfg.decoder_uses_f:
+            parts.append(feat)
+        return torch.cat(parts, dim=-1)  # (M, u_dim)
+
+    def trajectories(self, y_m: torch.Tensor, last_xy_m: torch.Tensor) -> torch.Tensor:
+        """Coarse maxima ``(..., T, 2)`` + t0 positions ``(..., 2)`` -> ``(..., delta, 2)`` at 10 Hz."""
+        anchors = torch.cat([last_xy_m[..., None, :], y_m], dim=-2)  # (..., T+1, 2)
+        return torch.einsum("ft,...tc->...fc", self.interp, anchors)  # (..., delta, 2)
+
+    # -- training ----------------------------------------------------------------
+    def forward(self, batch: SceneBatch) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """Training pass: posterior z, teacher-forced goal; predictions and losses.
+
+        Returns:
+            ``(outputs, losses)``; outputs has ``heat_logits (A, T, S, S)``,
+            ``y_m (A, T, 2)``, ``goal_logits (A, G)`` (if any) and the AgentSet
+            indices ``scene``/``slot``; losses has ``total`` and every term.
+        """
+        cfg = self.cfg
+        ag = self.gather_agents(batch)
+        s1, q, feat, goal_logits = self.encode(batch, ag)
+        a = len(ag.scene)
+        step = cfg.out_step
+        gt = ag.future_xy_m[:, step - 1 :: step]  # (A, T, 2)
+        target, inside = target_distributions(
+            gt, cfg.out_size_px, cfg.out_res_m, cfg.heatmap_sigma_m
+        )
+        gt_valid = ag.future_valid[:, step - 1 :: step] & inside  # (A, T)
+        has_future = gt_valid.any(-1)  # (A,)
+        zero = feat.sum() * 0.0
+        terms: dict[str, torch.Tensor] = {}
+        if cfg.use_intention:
+            assert goal_logits is not None
+            known = ag.label >= 0
+            terms["intention"] = (
+                F.cross_entropy(goal_logits[known], ag.label[known]) if known.any() else zero
+            )
+            guess = goal_logits.argmax(-1)
+            goal = torch.where(known & cfg.teacher_forcing, ag.label, guess)  # (A,)
+            peak = target / target.amax(dim=(-2, -1), keepdim=True).clamp_min(1e-12)
+            c = torch.cat([q, F.one_hot(goal, cfg.num_goals).float()], dim=-1)
+            mu, logvar = self.posterior(peak, c)  # (A, z) x2
+            z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)  # (A, z)
+            kl_dims = losses.kl_per_dim(mu, logvar)  # (A, z)
+            terms["kl"] = masked_mean(kl_dims.sum(-1), has_future)
+            w = has_future.float()[:, None]
+            batch_kl = (kl_dims * w).sum(0) / w.sum().clamp_min(1.0)  # (z,)
+            terms["kl_free_bits"] = batch_kl.clamp_min(cfg.kl_free_bits).sum()
+        else:
+            goal, z = None, None
+        u = self.conditioning(q, feat, goal, z)  # (A, u_dim)
+        skips = self.decoder.scene_skips(s1.scene_ctx)
+        context = self.decoder.agent_context(ag.last_xy_m, skips, ag.scene)
+        logits = phase_to_grid(self.decoder(u, context, 1))  # (A, T, S, S)
+        y = subcell_argmax(logits, cfg.out_res_m)  # (A, T, 2)
+        terms["recon"] = masked_mean(
+            losses.heatmap_reconstruction(logits, target, gt_valid), has_future
+        )
+        if cfg.use_penalty:
+            d_out = downsample_mask(batch.nondrivable, cfg.out_size_px)[ag.scene]  # (A, 1, S, S)
+            terms["penetration"] = (
+                losses.penetration_penalty(
+                    logits, d_out, cfg.epsilon_b, cfg.penetration_sharpness
+                ).mean()
+                if a
+                else zero
+            )
+            dt_out = cfg.dt_s * step
+            terms["inconsistency"] = (
+                losses.inconsistency_penalty(y, ag.last_xy_m, ag.speed0_mps, dt_out).mean()
+                if a
+                else zero
+            )
+            terms["dispersion"] = masked_mean(
+                losses.dispersion_penalty(y, gt, gt_valid), has_future
+            )
+        total = terms["recon"] + zero
+        total = total + cfg.kl_weight * terms.get("kl_free_bits", zero)
+        total = total + terms.get("intention", zero)
+        total = total + cfg.zeta * terms.get("penetration", zero)
+        total = total + cfg.eta * terms.get("inconsistency", zero)
+        total = total + cfg.mu * terms.get("dispersion", zero)
+        terms["total"] = total
+        with torch.no_grad():
+            err = torch.linalg.norm(y - gt, dim=-1)  # (A, T)
+            v = gt_valid.float()
+            terms["coarse_ade_m"] = (err * v).sum() / v.sum().clamp_min(1.0)
+        outputs = {"heat_logits": logits, "y_m": y, "scene": ag.scene, "slot": ag.slot}
+        if goal_logits is not None:
+            outputs["goal_logits"] = goal_logits
+        return outputs, terms
+
+    # -- inference ---------------------------------------------------------------
+    @torch.no_grad()
+    def predict(
+        self,
+        batch: SceneBatch,
+        k: int = 1,
+        mode: str = "single",
+        generator: torch.Generator | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """K trajectories per target agent, Stage 1 once per scene, all samples in one decode.
+
+        Args:
+            batch: scenes (futures are not used).
+            k: samples per agent (``single`` ignores it and returns K copies of z = 0).
+            mode: ``single`` / ``best`` / ``prob`` (see :mod:`drogon.sampling`).
+            generator: optional RNG for z.
+
+        Returns:
+            dict with ``scene``/``slot`` ``(A,)``, ``trajectories_m (A, K, delta, 2)``
+            (local frame, 10 Hz), ``weights (A, K)``, ``intention (A, G)`` and
+            ``goals (A, K)`` (the intention each sample was conditioned on).
+        """
+        cfg = self.cfg
+        ag = self.gather_agents(batch)
+        s1, q, feat, goal_logits = self.encode(batch, ag)
+        a = len(ag.scene)
+        g = cfg.num_goals
+        if goal_logits is not None:
+            probs = F.softmax(goal_logits, dim=-1)  # (A, G)
+        else:
+            probs = torch.full((a, g), 1.0 / g, device=q.device)
+        kk = 1 if (mode == "single" or not cfg.generative) else k
+        goals, weights = allot_goals(probs, kk, "single" if kk == 1 else mode)  # (A, kk) x2
+        agent_idx = torch.arange(a, device=q.device).repeat_interleave(kk)  # (A*kk,)
+        if cfg.use_intention:
+            if kk == 1:
+                z = torch.zeros(a * kk, cfg.z_dim, device=q.device)
+            else:
+                z = torch.randn(a * kk, cfg.z_dim, device=q.device, generator=generator)
+            u = self.conditioning(q[agent_idx], feat[agent_idx], goals.reshape(-1), z)
+        else:
+            u = self.conditioning(q[agent_idx], feat[agent_idx], None, None)
+        skips = self.decoder.scene_skips(s1.scene_ctx)
+        context = self.decoder.agent_context(ag.last_xy_m, skips, ag.scene)
+        phase = self.decoder(u, context, kk)  # (A*kk, T, 2, 2, S/2, S/2)
+        y = subcell_argmax_phase(phase, cfg.out_res_m)  # (A*kk, T, 2)
+        traj = self.trajectories(y, ag.last_xy_m[agent_idx])  # (A*kk, delta, 2)
+        traj = traj.reshape(a, kk, cfg.delta, 2)  # (A, kk, delta, 2)
+        if kk != k:
+            traj = traj.expand(a, k, cfg.delta, 2).contiguous()
+            weights = torch.full((a, k), 1.0 / k, device=q.device)
+            goals = goals.expand(a, k).contiguous()
+        return {
+            "scene": ag.scene,
+            "slot": ag.slot,
+            "trajectories_m": traj,
+            "weights": weights,
+            "intention": probs,
+            "goals": goals,
+        }
+
+
+def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of ``x`` over ``mask`` (0 if the mask is empty, keeping the graph)."""
+    m = mask.float()
+    return (x * m).sum() / m.sum().clamp_min(1.0)
+
+
+def num_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

@@ -1,0 +1,181 @@
+"""Where training and evaluation samples come from: ``load_samples(path)``.
+
+``path`` may be
+
+* ``KIND:PATH`` -- any source of :mod:`drogon.data.sources` (``synthetic:``,
+  ``ethucy:``, ``hid:`` ...);
+* a folder written by ``drogon-sim generate`` (it holds ``dataset.json``):
+  :class:`sim.dataset.SyntheticDataset`;
+* a folder of ``*.npz`` files, one :class:`~sim.sample.SceneSample` each
+  (:func:`save_sample_npz`), a light format for fixtures and quick experiments.
+
+The training code needs only ``len`` and ``__getitem__`` (a
+``Sequence[SceneSample]``); if the sequence also has ``scenario_of(i)`` the
+by-intersection split reads scenario names without loading rasters.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from sim.sample import SceneSample
+
+_ARRAYS = (
+    "bev",
+    "static_map",
+    "nondrivable",
+    "past_xy_m",
+    "past_valid",
+    "future_xy_m",
+    "future_valid",
+    "zone",
+    "dest_zone",
+    "agent_class",
+    "world_from_local",
+)
+
+
+def save_sample_npz(path: str | Path, sample: SceneSample) -> None:
+    """Write one sample to ``path`` (``.npz``, compressed) atomically."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    arrays = {name: np.asarray(getattr(sample, name)) for name in _ARRAYS}
+    np.savez_compressed(tmp, meta=np.array(json.dumps(sample.meta)), **arrays)
+    os.replace(tmp, path)
+
+
+def read_sample_npz(path: str | Path) -> SceneSample:
+    """Read a sample written by :func:`save_sample_npz`."""
+    with np.load(path, allow_pickle=False) as z:
+        missing = [n for n in (*_ARRAYS, "meta") if n not in z.files]
+        if missing:
+            raise ValueError(f"{path} is not a SceneSample .npz: missing {missing}")
+        arrays = {n: z[n] for n in _ARRAYS}
+        meta = json.loads(str(z["meta"]))
+    return SceneSample(meta=meta, **arrays)
+
+
+class NpzSceneDataset(Sequence):
+    """A folder of one-sample ``.npz`` files, in sorted file-name order."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        self.files = sorted(p for p in self.root.glob("*.npz") if ".tmp" not in p.name)
+        if not self.files:
+            raise FileNotFoundError(f"no .npz samples in {self.root}")
+        index = self.root / "scenarios.json"
+        self._scenarios: list[str] | None = None
+        if index.is_file():
+            names = json.loads(index.read_text())
+            if isinstance(names, dict):
+                self._scenarios = [str(names.get(p.name, "")) for p in self.files]
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def __getitem__(self, i: int) -> SceneSample:  # type: ignore[override]
+        return read_sample_npz(self.files[i])
+
+    def scenario_of(self, i: int) -> str:
+        if self._scenarios is not None and self._scenarios[i]:
+            return self._scenarios[i]
+        return str(self[i].meta.get("scenario", ""))
+
+
+def write_npz_dataset(root: str | Path, samples: Sequence[SceneSample]) -> Path:
+    """Write samples as ``root/sample_000000.npz ...`` plus a scenario index."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    index = {}
+    for i, s in enumerate(samples):
+        name = f"sample_{i:06d}.npz"
+        save_sample_npz(root / name, s)
+        index[name] = str(s.meta.get("scenario", ""))
+    tmp = root / "scenarios.json.tmp"
+    tmp.write_text(json.dumps(index, indent=0, sort_keys=True))
+    os.replace(tmp, root / "scenarios.json")
+    return root
+
+
+def load_samples(path: str | Path) -> Sequence[SceneSample]:
+    """Open a sample source (see the module docstring).
+
+    Raises:
+        FileNotFoundError: the path does not exist or holds no samples.
+        ValueError: an unknown ``KIND:`` prefix (the message lists the known kinds).
+    """
+    spec = str(path)
+    kind, sep, rest = spec.partition(":")
+    if sep and len(kind) > 1 and not Path(spec).exists():
+        from drogon.data.sources import load_source
+
+        return load_source(spec)
+    p = Path(spec)
+    if not p.exists():
+        raise FileNotFoundError(f"data path {p} does not exist")
+    if (p / "dataset.json").is_file():
+        from sim.dataset import SyntheticDataset
+
+        return SyntheticDataset(p)
+    if p.is_dir() and any(p.glob("*.npz")):
+        return NpzSceneDataset(p)
+    raise FileNotFoundError(
+        f"{p} holds no samples: expected a `drogon-sim generate` folder (dataset.json), "
+        "a folder of SceneSample .npz files, or a KIND:PATH source spec"
+    )
+
+
+def scenario_of(dataset: Sequence[SceneSample], i: int) -> str:
+    """Scenario (intersection) name of sample ``i``, cheaply when the dataset allows."""
+    fn = getattr(dataset, "scenario_of", None)
+    if callable(fn):
+        return str(fn(i))
+    return str(dataset[i].meta.get("scenario", ""))
+
+
+def _quantize(x: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(np.asarray(x, np.float32) * 255.0), 0, 255).astype(np.uint8)
+
+
+class CachedSamples(Sequence):
+    """Keeps every sample read once in memory, rasters as uint8 (value / 255).
+
+    The dataset shards store rasters as uint8 / 255, so for them the cache is
+    lossless; float rasters from elsewhere are rounded to 1/255. About 0.8 MB per
+    160x160, tau = 10 scene. Used by training (with ``num_workers = 0``) so every
+    epoch after the first skips decompression.
+    """
+
+    def __init__(self, base: Sequence[SceneSample]) -> None:
+        self.base = base
+        self._store: dict[int, tuple] = {}
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def __getitem__(self, i: int) -> SceneSample:  # type: ignore[override]
+        hit = self._store.get(i)
+        if hit is None:
+            s = self.base[i]
+            raster = (_quantize(s.bev), _quantize(s.static_map), _quantize(s.nondrivable))
+            rest = {
+                n: getattr(s, n) for n in _ARRAYS if n not in ("bev", "static_map", "nondrivable")
+            }
+            hit = (raster, rest, s.meta)
+            self._store[i] = hit
+        (bev, sm, nd), rest, meta = hit
+        return SceneSample(
+            bev=bev.astype(np.float32) / 255.0,
+            static_map=sm.astype(np.float32) / 255.0,
+            nondrivable=nd.astype(np.float32) / 255.0,
+            meta=meta,
+            **rest,
+        )
+
+    def scenario_of(self, i: int) -> str:
+        return scenario_of(self.base, i)

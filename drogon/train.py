@@ -1,0 +1,474 @@
+"""Training loop: resumable, logged, single process or torch DDP (``torchrun``).
+
+``train(cfg, samples, out_dir)`` trains on the ``train`` split (by intersection,
+:mod:`drogon.splits`) of any ``Sequence[SceneSample]`` and writes to ``out_dir``:
+
+* ``state.pt`` every ``ckpt_every`` steps and at the end (resume state),
+* ``model.safetensors`` at the same times (weights + config + meta),
+* ``tb/`` TensorBoard scalars (every loss term, learning rate, samples/s, validation),
+* ``config.json`` and ``splits.json`` (the scenarios of each split).
+
+Running the same command again after a kill resumes from ``state.pt``: the
+step count, optimiser, scheduler, RNG and the position in the data order all
+continue (the data order is a pure function of seed, epoch and rank).
+
+Under ``torchrun`` (``WORLD_SIZE > 1``) each process trains on its own shard
+of every epoch through :class:`torch.nn.parallel.DistributedDataParallel`
+(NCCL on CUDA, gloo on CPU); rank 0 writes the outputs.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.distributed as dist
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from drogon.batching import TrainCollate
+from drogon.checkpoint import STATE_FILE, load_state, save_model, save_state
+from drogon.config import DrogonConfig
+from drogon.model import Drogon, num_parameters
+from drogon.samples import CachedSamples, scenario_of
+from drogon.splits import SubsetSequence, split_indices
+
+log = logging.getLogger(__name__)
+
+RESUMABLE_CHANGES = frozenset(
+    {
+        "max_steps",
+        "log_every",
+        "ckpt_every",
+        "eval_every",
+        "val_batches",
+        "num_workers",
+        "cache_samples",
+    }
+)
+"""Config fields that may differ when a run is resumed (everything else must match)."""
+
+
+class TrainError(ValueError):
+    """Training cannot start (bad data, mismatching resume, ...)."""
+
+
+@dataclass(frozen=True)
+class DistInfo:
+    rank: int = 0
+    world: int = 1
+    local_rank: int = 0
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+
+def dist_from_env() -> DistInfo:
+    """Rank/world from torchrun's environment (1 process without it)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    return DistInfo(
+        rank=int(os.environ.get("RANK", "0")),
+        world=world,
+        local_rank=int(os.environ.get("LOCAL_RANK", "0")),
+    )
+
+
+def pick_device(device: str, info: DistInfo) -> torch.device:
+    """``auto`` -> CUDA (this rank's GPU) when available, else CPU."""
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda":
+        return torch.device("cuda", info.local_rank % max(torch.cuda.device_count(), 1))
+    return torch.device(device)
+
+
+class EpochBatchSampler:
+    """Batches of indices: a fresh permutation per epoch, sharded by rank, resumable.
+
+    Epoch ``e``'s order is ``randperm(n)`` from a generator seeded with
+    ``seed * 1000003 + e``; rank ``r`` of ``w`` takes every ``w``-th index from
+    ``r`` (the tail is dropped so all ranks see the same number of batches).
+    Global step ``s`` is batch ``s % batches_per_epoch`` of epoch
+    ``s // batches_per_epoch``, so starting at ``start_step`` reproduces the
+    uninterrupted order.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        batch_size: int,
+        seed: int,
+        start_step: int,
+        stop_step: int,
+        rank: int = 0,
+        world: int = 1,
+    ) -> None:
+        if n < world:
+            raise TrainError(f"{n} training samples cannot be shared by {world} processes")
+        self.n, self.seed, self.rank, self.world = n, seed, rank, world
+        per_rank = n // world
+        self.batch_size = min(batch_size, per_rank)
+        self.batches_per_epoch = per_rank // self.batch_size
+        self.start, self.stop = start_step, stop_step
+
+    def __len__(self) -> int:
+        return max(0, self.stop - self.start)
+
+    def epoch_batches(self, epoch: int) -> list[list[int]]:
+        gen = torch.Generator().manual_seed(self.seed * 1000003 + epoch)
+        perm = torch.randperm(self.n, generator=gen).tolist()
+        mine = perm[self.rank :: self.world][: self.n // self.world]
+        b = self.batch_size
+        return [mine[i * b : (i + 1) * b] for i in range(self.batches_per_epoch)]
+
+    def __iter__(self) -> Iterator[list[int]]:
+        step = self.start
+        while step < self.stop:
+            epoch, within = divmod(step, self.batches_per_epoch)
+            batches = self.epoch_batches(epoch)
+            for batch in batches[within:]:
+                if step >= self.stop:
+                    return
+                yield batch
+                step += 1
+
+
+def lr_factor(step: int, cfg: DrogonConfig) -> float:
+    """Linear warm-up over ``warmup_steps``, then cosine from 1 to ``lr_min_ratio``."""
+    if step < cfg.warmup_steps:
+        return (step + 1) / cfg.warmup_steps
+    span = max(cfg.max_steps - cfg.warmup_steps, 1)
+    prog = min((step - cfg.warmup_steps) / span, 1.0)
+    return cfg.lr_min_ratio + (1 - cfg.lr_min_ratio) * 0.5 * (1 + math.cos(math.pi * prog))
+
+
+def check_resume(saved: DrogonConfig, cfg: DrogonConfig) -> None:
+    """Raise if a resumed run changes fields outside :data:`RESUMABLE_CHANGES`."""
+    a, b = saved.to_dict(), cfg.to_dict()
+    diff = sorted(k for k in a if a[k] != b[k] and k not in RESUMABLE_CHANGES)
+    if diff:
+        changes = ", ".join(f"{k}: {a[k]!r} -> {b[k]!r}" for k in diff)
+        raise TrainError(
+            f"the run folder holds a run with another config ({changes}); use a new --out, or "
+            f"change only {sorted(RESUMABLE_CHANGES)}"
+        )
+
+
+def rng_state(device: torch.device) -> dict[str, Any]:
+    out: dict[str, Any] = {"torch": torch.get_rng_state()}
+    if device.type == "cuda":
+        out["cuda"] = torch.cuda.get_rng_state(device)
+    return out
+
+
+def set_rng_state(state: dict[str, Any], device: torch.device) -> None:
+    torch.set_rng_state(state["torch"])
+    if device.type == "cuda" and "cuda" in state:
+        torch.cuda.set_rng_state(state["cuda"], device)
+
+
+@torch.no_grad()
+def validate(model: Drogon, loader: DataLoader, device: torch.device, max_batches: int) -> dict:
+    """Mean loss terms and single-modal ADE/FDE at the full horizon on ``max_batches``."""
+    model.eval()
+    sums: dict[str, float] = {}
+    n = 0
+    ade = fde = 0.0
+    agents = 0
+    for i, batch in enumerate(loader):
+        if i >= max_batches:
+            break
+        batch = batch.to(device)
+        _, terms = model(batch)
+        for k, v in terms.items():
+            sums[k] = sums.get(k, 0.0) + float(v)
+        n += 1
+        pred = model.predict(batch, k=1, mode="single")
+        gt = batch.future_xy_m[pred["scene"], pred["slot"]]
+        fv = batch.future_valid[pred["scene"], pred["slot"]]
+        err = torch.linalg.norm(pred["trajectories_m"][:, 0] - gt, dim=-1)
+        ok = fv[:, -1]
+        v = fv.float()
+        ade += float(((err * v).sum(-1) / v.sum(-1).clamp_min(1))[ok].sum())
+        fde += float(err[ok, -1].sum())
+        agents += int(ok.sum())
+    model.train()
+    out = {f"val/{k}": v / max(n, 1) for k, v in sums.items()}
+    if agents:
+        out["val/ade_m_full"] = ade / agents
+        out["val/fde_m_full"] = fde / agents
+    return out
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True))
+    os.replace(tmp, path)
+
+
+def train(
+    cfg: DrogonConfig,
+    samples: Sequence,
+    out_dir: str | Path,
+    device: str = "auto",
+    data_spec: str = "",
+    command: str = "",
+    progress: bool = True,
+    stop_after_steps: int | None = None,
+    time_limit_s: float | None = None,
+    init_from: str | Path | None = None,
+) -> dict[str, Any]:
+    """Train (or resume) a DROGON model.
+
+    Args:
+        cfg: model + training config.
+        samples: all samples; the train/val split is taken by scenario.
+        out_dir: run folder (created; resumed if it holds ``state.pt``).
+        device: ``auto``, ``cpu`` or ``cuda``.
+        data_spec: where the samples came from (stored in the checkpoint meta).
+        command: the command line that started the run (stored in the meta).
+        progress: show a tqdm bar (rank 0).
+        stop_after_steps: end this session after that many steps (checkpointed; the
+            next call resumes), e.g. to fit a time-boxed session.
+        time_limit_s: end this session after that many seconds (same).
+        init_from: start a new run from these weights (a model checkpoint with the
+            same architecture), e.g. to finetune; ignored when resuming.
+
+    Returns:
+        Summary: final step, last losses, validation metrics, output paths.
+    """
+    info = dist_from_env()
+    dev = pick_device(device, info)
+    out = Path(out_dir)
+    if info.world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if dev.type == "cuda" else "gloo")
+    if dev.type == "cuda":
+        torch.cuda.set_device(dev)
+    if info.is_main:
+        out.mkdir(parents=True, exist_ok=True)
+
+    splits = split_indices(samples, cfg.split_seed, cfg.split_fractions)
+    if not splits["train"]:
+        raise TrainError(
+            f"the train split is empty ({len(samples)} samples): the by-scenario split "
+            f"(seed {cfg.split_seed}, fractions {cfg.split_fractions}) put every scenario "
+            "elsewhere; add scenarios or change split_seed/split_fractions"
+        )
+    train_set: Sequence = SubsetSequence(samples, splits["train"])
+    val_set: Sequence = SubsetSequence(samples, splits["val"])
+    if cfg.cache_samples and cfg.num_workers == 0:
+        train_set, val_set = CachedSamples(train_set), CachedSamples(val_set)
+
+    torch.manual_seed(cfg.seed)
+    model = Drogon(cfg).to(dev)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, cfg))
+    step = 0
+    state_path = out / STATE_FILE
+    if state_path.is_file():
+        state = load_state(state_path)
+        check_resume(DrogonConfig.from_json(state["config"]), cfg)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        step = int(state["step"])
+        set_rng_state(state["rng"][min(info.rank, len(state["rng"]) - 1)], dev)
+        log.info("resuming %s at step %d", out, step)
+    else:
+        if init_from is not None:
+            from drogon.checkpoint import load_model
+
+            init, _ = load_model(init_from)
+            try:
+                model.load_state_dict(init.state_dict())
+            except RuntimeError as exc:
+                raise TrainError(
+                    f"cannot start from {init_from}: its architecture differs from the config "
+                    f"({str(exc).splitlines()[0]})"
+                ) from exc
+            log.info("initialised from %s", init_from)
+        torch.manual_seed(cfg.seed + 7919 * info.rank)
+    if step >= cfg.max_steps:
+        log.info("run %s already at step %d >= max_steps %d", out, step, cfg.max_steps)
+
+    net: torch.nn.Module = model
+    if info.world > 1:
+        net = torch.nn.parallel.DistributedDataParallel(
+            model, device_ids=[dev.index] if dev.type == "cuda" else None
+        )
+
+    sampler = EpochBatchSampler(
+        len(train_set), cfg.batch_size, cfg.seed, step, cfg.max_steps, info.rank, info.world
+    )
+    collate = TrainCollate(cfg.max_agents)
+    loader = DataLoader(
+        train_set,
+        batch_sampler=sampler,
+        collate_fn=collate,
+        num_workers=cfg.num_workers,
+        pin_memory=dev.type == "cuda",
+        persistent_workers=False,
+        # its own generator, so creating the iterator does not draw from the global RNG
+        # (which would shift the z samples of a resumed run)
+        generator=torch.Generator().manual_seed(cfg.seed + step),
+    )
+    val_loader = (
+        DataLoader(
+            val_set, batch_size=sampler.batch_size, shuffle=False, collate_fn=collate, num_workers=0
+        )
+        if len(val_set)
+        else None
+    )
+
+    writer = None
+    meta = {
+        "data": data_spec,
+        "init_from": str(init_from) if init_from else None,
+        "command": command,
+        "split_seed": cfg.split_seed,
+        "split_fractions": list(cfg.split_fractions),
+        "num_train_samples": len(train_set),
+        "num_val_samples": len(val_set),
+        "world_size": info.world,
+        "parameters": num_parameters(model),
+    }
+    if info.is_main:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(out / "tb"))
+        _write_json(out / "config.json", cfg.to_dict())
+        names = {s: sorted({scenario_of(samples, i) for i in idx}) for s, idx in splits.items()}
+        _write_json(out / "splits.json", names)
+        log.info(
+            "training %s/%s (%d parameters) on %d samples (%d val) from %s, %s x%d",
+            cfg.name,
+            cfg.variant,
+            meta["parameters"],
+            len(train_set),
+            len(val_set),
+            data_spec or "memory",
+            dev,
+            info.world,
+        )
+
+    def checkpoint(val: dict | None = None) -> None:
+        if not info.is_main:
+            return
+        rngs = [rng_state(dev)]
+        if info.world > 1:
+            gathered: list[Any] = [None] * info.world
+            dist.all_gather_object(gathered, rng_state(torch.device("cpu")))
+            rngs = gathered
+        save_state(
+            state_path,
+            {
+                "model": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "scheduler": sched.state_dict(),
+                "step": step,
+                "rng": rngs,
+                "config": cfg.to_json(),
+            },
+        )
+        save_model(out / "model.safetensors", model, {**meta, "step": step, **(val or {})})
+
+    def gather_rng_if_needed() -> None:
+        # non-main ranks take part in the all_gather of checkpoint()
+        if info.world > 1 and not info.is_main:
+            dist.all_gather_object([None] * info.world, rng_state(torch.device("cpu")))
+
+    bar = tqdm(
+        total=cfg.max_steps,
+        initial=step,
+        disable=not (progress and info.is_main),
+        desc=f"train {cfg.variant}",
+        unit="step",
+        dynamic_ncols=True,
+    )
+    last_terms: dict[str, float] = {}
+    val_result: dict[str, float] = {}
+    t_last, seen = time.perf_counter(), 0
+    t_start, start_step = t_last, step
+    stopped_early = False
+    model.train()
+    try:
+        for batch in loader:
+            batch = batch.to(dev)
+            _, terms = net(batch)
+            opt.zero_grad(set_to_none=True)
+            terms["total"].backward()
+            if cfg.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+            sched.step()
+            step += 1
+            seen += batch.num_scenes * info.world
+            last_terms = {k: float(v.detach()) for k, v in terms.items()}
+            bar.update(1)
+            bar.set_postfix(
+                loss=f"{last_terms['total']:.3f}", ade=f"{last_terms['coarse_ade_m']:.2f}"
+            )
+            if writer is not None and (step % cfg.log_every == 0 or step == cfg.max_steps):
+                now = time.perf_counter()
+                for k, v in last_terms.items():
+                    writer.add_scalar(f"train/{k}", v, step)
+                writer.add_scalar("train/lr", sched.get_last_lr()[0], step)
+                writer.add_scalar("train/scenes_per_s", seen / max(now - t_last, 1e-9), step)
+                t_last, seen = now, 0
+            if val_loader is not None and cfg.eval_every and step % cfg.eval_every == 0:
+                if info.is_main:
+                    val_result = validate(model, val_loader, dev, cfg.val_batches)
+                    for k, v in val_result.items():
+                        writer.add_scalar(k, v, step)  # type: ignore[union-attr]
+                    log.info("step %d validation %s", step, val_result)
+            if step % cfg.ckpt_every == 0 and step < cfg.max_steps:
+                checkpoint(val_result)
+                gather_rng_if_needed()
+            out_of_time = time_limit_s is not None and time.perf_counter() - t_start > time_limit_s
+            if info.world > 1 and time_limit_s is not None:
+                flag = torch.tensor([float(out_of_time)], device=dev)
+                dist.all_reduce(flag)  # every rank stops at the same step
+                out_of_time = bool(flag.item() > 0)
+            enough = stop_after_steps is not None and step - start_step >= stop_after_steps
+            if (enough or out_of_time) and step < cfg.max_steps:
+                log.info(
+                    "stopping this session at step %d of %d (resume with the same command)",
+                    step,
+                    cfg.max_steps,
+                )
+                stopped_early = True
+                break
+    except KeyboardInterrupt:
+        log.warning("interrupted at step %d: saving a checkpoint", step)
+        checkpoint(val_result)
+        gather_rng_if_needed()
+        raise
+    finally:
+        bar.close()
+    if val_loader is not None and info.is_main and not stopped_early:
+        val_result = validate(model, val_loader, dev, cfg.val_batches)
+        for k, v in val_result.items():
+            writer.add_scalar(k, v, step)  # type: ignore[union-attr]
+    checkpoint(val_result)
+    gather_rng_if_needed()
+    if writer is not None:
+        writer.close()
+    if info.world > 1:
+        dist.barrier()
+    return {
+        "step": step,
+        "finished": step >= cfg.max_steps,
+        "losses": last_terms,
+        "validation": val_result,
+        "out": str(out),
+        "model": str(out / "model.safetensors"),
+    }

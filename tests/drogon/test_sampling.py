@@ -1,0 +1,38 @@
+from __future__ import annotations
+
+import pytest
+import torch
+
+from drogon.sampling import allot_counts, allot_goals
+
+
+def test_largest_remainder_allotment():
+    p = torch.tensor(
+        [
+            [0.5, 0.3, 0.2, 0.0, 0.0],
+            [0.33, 0.33, 0.34, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 1.0],
+            [0.2, 0.2, 0.2, 0.2, 0.2],
+        ]
+    )
+    c = allot_counts(p, 20)
+    # row 2: 6.6, 6.6, 6.8 -> floors 6, 6, 6; the two left go to .8 and then the first .6
+    assert c.tolist() == [[10, 6, 4, 0, 0], [7, 6, 7, 0, 0], [0, 0, 0, 0, 20], [4, 4, 4, 4, 4]]
+    # k=3 over 0.45/0.35/0.2: floors 1,1,0 ; remainders .35,.05,.6 -> the third gets the last one
+    assert allot_counts(torch.tensor([[0.45, 0.35, 0.2]]), 3).tolist() == [[1, 1, 1]]
+    # ties go to the lower index
+    assert allot_counts(torch.tensor([[0.25, 0.25, 0.25, 0.25]]), 2).tolist() == [[1, 1, 0, 0]]
+    with pytest.raises(ValueError):
+        allot_counts(p, 0)
+
+
+def test_prob_goals_and_weights():
+    p = torch.tensor([[0.5, 0.3, 0.2]])
+    goals, w = allot_goals(p, 10, "prob")
+    assert goals.tolist() == [[0] * 5 + [1] * 3 + [2] * 2]
+    torch.testing.assert_close(w.sum(-1), torch.ones(1))
+    torch.testing.assert_close(w[0, :5], torch.full((5,), 0.1))  # 0.5 shared by 5 samples
+    goals, w = allot_goals(p, 4, "best")
+    assert goals.tolist() == [[0, 0, 0, 0]] and w.tolist() == [[0.25] * 4]
+    with pytest.raises(ValueError, match="unknown sampling mode"):
+        allot_goals(p, 4, "top")
