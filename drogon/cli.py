@@ -127,6 +127,12 @@ def train_cmd(data, size, variant, overrides, out, device, threads, progress):
     help="in-grid: agents whose ground truth stays inside the BEV; all: every agent.",
 )
 @click.option("--threads", type=int, default=None)
+@click.option(
+    "--scene",
+    "scenes",
+    multiple=True,
+    help="ETH/UCY only: leave-one-out scene(s) (eth, hotel, univ, zara1, zara2; default all).",
+)
 def evaluate_cmd(
     ckpts,
     predictors,
@@ -142,8 +148,16 @@ def evaluate_cmd(
     seed,
     agent_filter,
     threads,
+    scenes,
 ):
-    """Print the single-modal and multi-modal (best-of-K) ADE/FDE tables at 1-4 s."""
+    """Print the single-modal and multi-modal (best-of-K) ADE/FDE tables at 1-4 s.
+
+    With ``--data ethucy:PATH`` it runs the ETH/UCY protocol instead (obs 8, pred 12,
+    leave-one-out, best-of-K minADE/minFDE per pedestrian, a row per scene).
+    """
+    if data.startswith("ethucy:"):
+        _evaluate_ethucy(data.split(":", 1)[1], ckpts, predictors, scenes, k, json_path, seed)
+        return
     from drogon.checkpoint import CheckpointError, read_metadata
     from drogon.evaluate import checkpoint_methods, const_vel_method, evaluate, markdown_tables
     from drogon.samples import load_samples
@@ -205,3 +219,40 @@ def evaluate_cmd(
         tmp.write_text(json.dumps(results, indent=1, sort_keys=True))
         os.replace(tmp, p)
         click.echo(f"wrote {p}")
+
+
+def _evaluate_ethucy(path, ckpts, predictors, scenes, k, json_path, seed) -> None:
+    """ETH/UCY leave-one-out table for Const-Vel and/or DROGON-E checkpoints (one per fold)."""
+    from drogon.data.ethucy import ETHUCY_SCENES
+    from drogon.data.protocol import (
+        const_vel_predict,
+        evaluate_ethucy,
+        format_table,
+        results_as_dicts,
+        trajectory_only,
+    )
+
+    scenes = tuple(scenes) or tuple(ETHUCY_SCENES)
+    unknown = sorted(set(scenes) - set(ETHUCY_SCENES))
+    if unknown:
+        raise click.UsageError(f"unknown ETH/UCY scene(s) {unknown}; known: {list(ETHUCY_SCENES)}")
+    columns = {}
+    try:
+        if predictors or not ckpts:
+            columns["Const-Vel"] = evaluate_ethucy(
+                path, const_vel_predict, scenes, trajectory_only(), k=k, progress=False
+            )
+        for ckpt in ckpts:
+            from drogon.predictor import DrogonPredictor
+
+            pred = DrogonPredictor.from_checkpoint(ckpt, mode="prob", seed=seed)
+            columns[Path(ckpt).stem] = evaluate_ethucy(
+                path, lambda s: pred.predict(s, k).trajectories_m, scenes, k=k, progress=False
+            )
+    except (FileNotFoundError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo(format_table(columns))
+    if json_path:
+        Path(json_path).write_text(
+            json.dumps({name: results_as_dicts(rows) for name, rows in columns.items()}, indent=1)
+        )
