@@ -247,7 +247,7 @@ def _evaluate_ethucy(path, ckpts, predictors, scenes, k, json_path, seed) -> Non
 
             pred = DrogonPredictor.from_checkpoint(ckpt, mode="prob", seed=seed)
             columns[Path(ckpt).stem] = evaluate_ethucy(
-                path, lambda s: pred.predict(s, k).trajectories_m, scenes, k=k, progress=False
+                path, lambda s, p=pred: p.predict(s, k).trajectories_m, scenes, k=k, progress=False
             )
     except (FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
