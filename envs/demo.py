@@ -43,7 +43,7 @@ class DemoConfig:
     duration_s: float = 30.0
     seed: int = 0
     workers: int = 2
-    closed_loop_episodes: int = 5
+    closed_loop_episodes: int = 3
     sample_pictures: int = 3
     extra: dict = field(default_factory=dict)
 
