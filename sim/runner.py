@@ -358,7 +358,7 @@ class SumoSimulation:
         Agents that departed and arrived within the jump are never seen; the next
         :meth:`step`'s ``departed`` does not list the agents registered here.
         """
-        api, tc = self.api, self._tc
+        api = self.api
         if until_s <= self.time_s + 1e-9:
             return
         try:
