@@ -30,7 +30,7 @@ are zeros (open space). The intention label ``zone`` is the DROGON-E grid goal
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +38,7 @@ import numpy as np
 
 from drogon.data.errors import DataFormatError, DataNotFoundError
 from drogon.data.goals import GRID_GOAL_CELL_M, GRID_GOAL_SIDE, grid_goal_label
+from drogon.data.lazy import LazyScenes
 from drogon.data.raster import channel_values, rasterize_discs
 from sim.conventions import AgentClass, BevGrid, se2
 from sim.sample import SceneSample
@@ -274,7 +275,7 @@ def protocol_windows(
     return [EthUcyWindow(file_index, int(s), np.flatnonzero(full[:, s])) for s in starts]
 
 
-class EthUcyScenes(Sequence[SceneSample]):
+class EthUcyScenes(LazyScenes):
     """The protocol windows of some files as :class:`SceneSample` s, built on access.
 
     Args:
@@ -298,18 +299,8 @@ class EthUcyScenes(Sequence[SceneSample]):
     def __len__(self) -> int:
         return len(self.windows)
 
-    def __iter__(self) -> Iterator[SceneSample]:
-        for i in range(len(self)):
-            yield self[i]
-
-    def __getitem__(self, index):  # type: ignore[override]
-        if isinstance(index, slice):
-            return [self[i] for i in range(*index.indices(len(self)))]
-        n = len(self)
-        i = int(index)
-        if not -n <= i < n:
-            raise IndexError(f"EthUcyScenes index {index} out of range for {n} windows")
-        return self.sample(self.windows[i % n])
+    def _item(self, i: int) -> SceneSample:
+        return self.sample(self.windows[i])
 
     @property
     def num_pedestrians(self) -> int:

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,6 +43,7 @@ import numpy as np
 from drogon.data.errors import DataNotFoundError
 from drogon.data.h3d import H3DScenario, find_scenarios, read_scenario
 from drogon.data.junction import ZoneDerivationError, derive_zones
+from drogon.data.lazy import LazyScenes
 from drogon.data.masks import DrivableMask, DrivablePolygons, find_drivable
 from scenarios.zones import Zones
 from sim.bev import StaticMapAccumulator, bev_window, points_in_boxes, pose4
@@ -230,7 +231,7 @@ def prepare_scenario(scn: H3DScenario, cfg: H3DConfig) -> PreparedScenario:
     return PreparedScenario(scn, tracks, zones, source, drivable, usable, float(h), float(imax))
 
 
-class H3DScenes(Sequence[SceneSample]):
+class H3DScenes(LazyScenes):
     """All windows of some H3D/HID scenarios as SceneSamples, rendered on access.
 
     A scenario without ``zones.json`` whose tracks show no intersection is
@@ -265,18 +266,9 @@ class H3DScenes(Sequence[SceneSample]):
     def __len__(self) -> int:
         return len(self.index)
 
-    def __iter__(self) -> Iterator[SceneSample]:
-        for i in range(len(self)):
-            yield self[i]
-
-    def __getitem__(self, index):  # type: ignore[override]
-        if isinstance(index, slice):
-            return [self[i] for i in range(*index.indices(len(self)))]
-        n = len(self)
-        if not -n <= int(index) < n:
-            raise IndexError(f"H3DScenes index {index} out of range for {n} windows")
-        i, j = self.index[int(index) % n]
-        return self.render(self.prepared[i], self.prepared[i].windows[j])
+    def _item(self, i: int) -> SceneSample:
+        k, j = self.index[i]
+        return self.render(self.prepared[k], self.prepared[k].windows[j])
 
     # -- rendering ----------------------------------------------------------------------------
 

@@ -33,7 +33,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,6 +50,7 @@ from drogon.data.interaction_tracks import (
 )
 from drogon.data.junction import derive_zones
 from drogon.data.lanelet import CURB_TYPES, PAINT_TYPES, LaneletMap, read_lanelet_map
+from drogon.data.lazy import LazyScenes
 from drogon.data.masks import DrivablePolygons
 from drogon.data.raster import channel_values, rasterize_boxes, rasterize_polygons
 from scenarios.zones import Zones
@@ -215,7 +216,7 @@ def map_layer(lmap: LaneletMap | None, local_from_world: np.ndarray, grid: BevGr
     return out
 
 
-class InteractionScenes(Sequence[SceneSample]):
+class InteractionScenes(LazyScenes):
     """All ego windows of some INTERACTION scenes as SceneSamples, rendered on access."""
 
     def __init__(self, scenes: Sequence[InteractionScene], config: InteractionConfig) -> None:
@@ -226,18 +227,9 @@ class InteractionScenes(Sequence[SceneSample]):
     def __len__(self) -> int:
         return len(self.index)
 
-    def __iter__(self) -> Iterator[SceneSample]:
-        for i in range(len(self)):
-            yield self[i]
-
-    def __getitem__(self, index):  # type: ignore[override]
-        if isinstance(index, slice):
-            return [self[i] for i in range(*index.indices(len(self)))]
-        n = len(self)
-        if not -n <= int(index) < n:
-            raise IndexError(f"InteractionScenes index {index} out of range for {n} windows")
-        i, j = self.index[int(index) % n]
-        return self.render(self.scenes[i], self.scenes[i].windows[j])
+    def _item(self, i: int) -> SceneSample:
+        k, j = self.index[i]
+        return self.render(self.scenes[k], self.scenes[k].windows[j])
 
     def render(self, sc: InteractionScene, w: Window) -> SceneSample:
         wc = self.config.windows
