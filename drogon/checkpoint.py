@@ -71,7 +71,7 @@ def read_metadata(path: str | Path) -> tuple[DrogonConfig, dict[str, Any]]:
         md = f.metadata() or {}
     if md.get("format") != FORMAT:
         raise CheckpointError(f"{p}: format {md.get('format')!r}, expected {FORMAT!r}")
-    return DrogonConfig.from_json(md["drogon_config"]), json.loads(md.get("meta", "{}"))
+    return DrogonConfig.from_stored(md["drogon_config"]), json.loads(md.get("meta", "{}"))
 
 
 def load_model(

@@ -61,6 +61,8 @@ class DrogonConfig:
         conv3d_channels: width of the first of the two stride-2 3D convs (time x
             space) that turn the stem output into the 5x5 node grid; the second
             emits ``d`` channels.
+        conv3d_time_stride: temporal stride of the first 3D conv (2 halves the
+            heaviest layer of training; the nodes average over time anyway).
         node_grid: nodes per side (paper: 5, so n = 25).
         d: node feature size (after appending the node's 2 grid coordinates the
             pair input is ``2 * (d + 2)``).
@@ -83,6 +85,12 @@ class DrogonConfig:
         decoder_uses_f: also give F^k itself to the predictor besides z*F and c
             (the paper's text only names z masked by F and c; with a N(0, I) z the
             masked term alone carries F only through noise, so default True).
+        kinematic_context: give the predictor, per agent and heatmap, each cell's
+            offset from the constant-velocity point (t0 position + observed
+            velocity x step time): as context channels at every decoder level and
+            through a small per-cell MLP added to the logits at the output grid.
+            Not in the paper: it lets a coarse grid place the near-future maxima
+            to a fraction of a cell (without it the 0.5-1 s error stays near a cell).
         heatmap_sigma_m: std of the Gaussian target heatmaps, metres.
         num_goals: G: 5 zones (DROGON) or 25 grid cells (DROGON-E).
         use_intention: Stage 2 and intention conditioning (False: w/o Intention,
@@ -149,6 +157,7 @@ class DrogonConfig:
     stem_first_stride: int = 4
     map_channels: int = 8
     conv3d_channels: int = 32
+    conv3d_time_stride: int = 1
     node_grid: int = 5
     d: int = 48
     rel_dim: int = 64
@@ -164,6 +173,7 @@ class DrogonConfig:
     dec_up_kernel: int = 1
     skip_channels: int = 6
     decoder_uses_f: bool = True
+    kinematic_context: bool = False
     heatmap_sigma_m: float = 2.0
     num_goals: int = 5
     # variant flags
@@ -291,6 +301,15 @@ class DrogonConfig:
     def from_json(cls, text: str) -> DrogonConfig:
         return cls.from_dict(json.loads(text))
 
+    @classmethod
+    def from_stored(cls, text: str) -> DrogonConfig:
+        """A config saved by an earlier version: fields it lacks take the value that
+        reproduces that version's model (:data:`LEGACY_DEFAULTS`), others the default."""
+        data = json.loads(text)
+        return cls.from_dict(
+            {**{k: v for k, v in LEGACY_DEFAULTS.items() if k not in data}, **data}
+        )
+
 
 SMALL = DrogonConfig()
 
@@ -325,6 +344,10 @@ PAPER = DrogonConfig(
 )
 
 CONFIGS: dict[str, DrogonConfig] = {"small": SMALL, "paper": PAPER}
+
+# fields added after checkpoints were first written, with the value that rebuilds
+# those older checkpoints' architecture when the field is missing
+LEGACY_DEFAULTS: dict[str, Any] = {"kinematic_context": False, "conv3d_time_stride": 1}
 
 # human-readable method names used in the result tables
 VARIANT_TITLES: dict[str, str] = {

@@ -54,6 +54,9 @@ from drogon.sampling import allot_goals
 SPEED_SCALE_MPS = 20.0
 """Velocities are divided by this before entering the past-motion encoder."""
 
+KINEMATIC_SCALE_M = 10.0
+"""Offsets from the constant-velocity points are divided by this (and clipped to +-4)."""
+
 # ----------------------------------------------------------------------------- blocks
 
 
@@ -190,7 +193,9 @@ class RelationalInference(nn.Module):
             c_in += cfg.map_channels
         self.ctx_channels = c_in
         self.conv3d = nn.Sequential(
-            nn.Conv3d(c_in, cfg.conv3d_channels, 3, stride=(1, 2, 2), padding=1),
+            nn.Conv3d(
+                c_in, cfg.conv3d_channels, 3, stride=(cfg.conv3d_time_stride, 2, 2), padding=1
+            ),
             nn.ReLU(),
             nn.Conv3d(cfg.conv3d_channels, cfg.d, 3, stride=(2, 2, 2), padding=1),
             nn.ReLU(),
@@ -310,9 +315,19 @@ class HeatmapDecoder(nn.Module):
         self.seed = nn.Linear(u_dim, chans[0] * self.s0**2)
         self.skips = nn.ModuleList(nn.Conv2d(ctx_channels, cfg.skip_channels, 1) for _ in chans)
         self.conv_x = nn.ModuleList(nn.Conv2d(c, c, 3, padding=1) for c in chans)
+        t = cfg.delta_out
+        self.kin = 2 * t if cfg.kinematic_context else 0  # constant-velocity offset channels
         self.conv_ctx = nn.ModuleList(
-            nn.Conv2d(2 + cfg.skip_channels, c, 3, padding=1, bias=False) for c in chans
+            nn.Conv2d(2 + self.kin + cfg.skip_channels, c, 3, padding=1, bias=False) for c in chans
         )
+        if cfg.kinematic_context:
+            # per step, a per-cell MLP of the offset from the constant-velocity point
+            # (grouped 1x1 convs, one group per heatmap), added to the logits
+            self.fine = nn.Sequential(
+                nn.Conv2d(2 * t, 8 * t, 1, groups=t), nn.ReLU(), nn.Conv2d(8 * t, t, 1, groups=t)
+            )
+        times = torch.arange(1, t + 1, dtype=torch.float32) * cfg.out_step * cfg.dt_s
+        self.register_buffer("times_s", times, persistent=False)
         outs = [*chans[1:], cfg.delta_out]
         # the last layer has no bias: a constant per heatmap changes neither the
         # spatial softmax nor the arg-max
@@ -332,37 +347,70 @@ class HeatmapDecoder(nn.Module):
             out.append(conv(ctx))
         return out
 
+    def kinematic_offsets(
+        self, r: int, last_xy_m: torch.Tensor, vel_mps: torch.Tensor
+    ) -> torch.Tensor:
+        """``(A, 2T, r, r)``: cell centre minus the constant-velocity point of each step / 10 m."""
+        cc = cell_centres_m(r, self.cfg.extent_m / r, last_xy_m.device)  # (r, r, 2)
+        cv = last_xy_m[:, None] + vel_mps[:, None] * self.times_s[None, :, None]  # (A, T, 2)
+        off = (cc[None, None] - cv[:, :, None, None, :]) / KINEMATIC_SCALE_M  # (A, T, r, r, 2)
+        off = off.clamp(-4.0, 4.0).permute(0, 1, 4, 2, 3)  # (A, T, 2, r, r)
+        return off.reshape(len(last_xy_m), -1, r, r)  # (A, 2T, r, r)
+
     def agent_context(
-        self, last_xy_m: torch.Tensor, skips: list[torch.Tensor], scene_of_agent: torch.Tensor
-    ) -> list[torch.Tensor]:
-        """Per-agent context terms, one per level: ``(A, C_i, r_i, r_i)``.
+        self,
+        last_xy_m: torch.Tensor,
+        vel_mps: torch.Tensor,
+        skips: list[torch.Tensor],
+        scene_of_agent: torch.Tensor,
+    ) -> tuple[list[torch.Tensor], torch.Tensor | None]:
+        """Per-agent context terms, computed once per agent.
 
         The context is the relative coordinates (cell centre minus the agent's t0
-        position, / (extent/2)) and the scene skips of the agent's scene.
+        position, / (extent/2)), with ``kinematic_context`` the offsets from the
+        constant-velocity point of every step, and the scene skips.
+
+        Returns:
+            ``(levels, fine)``: per level ``(A, C_i, r_i, r_i)``, and the
+            ``(A, T, 2, 2, S/2, S/2)`` phase-layout logit term (None without
+            ``kinematic_context``).
         """
         out = []
         half = 0.5 * self.cfg.extent_m
         for conv, skip, r in zip(self.conv_ctx, skips, self.levels, strict=True):
             cc = cell_centres_m(r, self.cfg.extent_m / r, last_xy_m.device)  # (r, r, 2)
             rel = (cc[None] - last_xy_m[:, None, None, :]) / half  # (A, r, r, 2)
-            ctx = torch.cat(
-                [rel.permute(0, 3, 1, 2), skip[scene_of_agent]], dim=1
-            )  # (A, 2+k, r, r)
-            out.append(conv(ctx))  # (A, C_i, r, r)
-        return out
+            parts = [rel.permute(0, 3, 1, 2), skip[scene_of_agent]]  # (A, 2, r, r), (A, k, r, r)
+            if self.kin:
+                parts.append(self.kinematic_offsets(r, last_xy_m, vel_mps))  # (A, 2T, r, r)
+            out.append(conv(torch.cat(parts, dim=1)))  # (A, C_i, r, r)
+        fine = None
+        if self.kin:
+            s = self.cfg.out_size_px
+            f = self.fine(self.kinematic_offsets(s, last_xy_m, vel_mps))  # (A, T, S, S)
+            a, t = f.shape[:2]
+            f = f.reshape(a, t, s // 2, 2, s // 2, 2).permute(0, 1, 3, 5, 2, 4)  # (A,T,2,2,h,w)
+            fine = f.contiguous()
+        return out, fine
 
-    def forward(self, u: torch.Tensor, context: list[torch.Tensor], per_agent: int) -> torch.Tensor:
+    def forward(
+        self,
+        u: torch.Tensor,
+        context: tuple[list[torch.Tensor], torch.Tensor | None],
+        per_agent: int,
+    ) -> torch.Tensor:
         """Decode ``M = A * per_agent`` samples at once.
 
         Args:
             u: ``(M, u_dim)`` conditioning vectors, the samples of each agent contiguous
                 (rows ``a * per_agent .. (a + 1) * per_agent - 1`` belong to agent ``a``).
-            context: per level ``(A, C_i, r_i, r_i)`` from :meth:`agent_context`.
+            context: :meth:`agent_context`'s output.
             per_agent: samples per agent.
 
         Returns:
             ``(M, T, 2, 2, S/2, S/2)`` heatmap logits in phase layout.
         """
+        levels, fine = context
         m = len(u)
         a = m // per_agent
         x = self.seed(u).reshape(m, -1, self.s0, self.s0)  # (M, C0, s0, s0)
@@ -370,12 +418,15 @@ class HeatmapDecoder(nn.Module):
         for i, (conv, up) in enumerate(zip(self.conv_x, self.ups, strict=True)):
             x = conv(x)  # (M, C_i, r, r)
             r = x.shape[-1]
-            x = x.view(a, per_agent, -1, r, r) + context[i][:, None]  # (A, K, C_i, r, r)
+            x = x.view(a, per_agent, -1, r, r) + levels[i][:, None]  # (A, K, C_i, r, r)
             x = F.relu_(x).view(m, -1, r, r)  # (M, C_i, r, r)
             x = up(x)  # (M, 4*C_next, r, r)
             if i < last:
                 x = F.relu_(F.pixel_shuffle(x, 2))  # (M, C_next, 2r, 2r)
         r = x.shape[-1]
+        x = x.reshape(a, per_agent, self.cfg.delta_out, 2, 2, r, r)  # (A, K, T, 2, 2, h, w)
+        if fine is not None:
+            x = x + fine[:, None]
         return x.reshape(m, self.cfg.delta_out, 2, 2, r, r)  # (M, T, 2, 2, S/2, S/2)
 
 
@@ -396,7 +447,8 @@ class AgentSet:
     Attributes:
         scene: ``(A,)`` scene index in the batch; slot: ``(A,)`` agent index in the scene.
         past_xy_m, past_valid, future_xy_m, future_valid: per agent, as in SceneBatch.
-        last_xy_m: ``(A, 2)`` position at t0; speed0_mps: ``(A,)`` observed speed at t0.
+        last_xy_m: ``(A, 2)`` position at t0; speed0_mps: ``(A,)`` observed speed at t0;
+        vel0_mps: ``(A, 2)`` observed velocity at t0 (0 without two valid frames).
         label: ``(A,)`` goal label in ``0..G-1`` or -1.
     """
 
@@ -408,6 +460,7 @@ class AgentSet:
     future_valid: torch.Tensor
     last_xy_m: torch.Tensor
     speed0_mps: torch.Tensor
+    vel0_mps: torch.Tensor
     label: torch.Tensor
 
 
@@ -442,14 +495,14 @@ class Drogon(nn.Module):
         fv = batch.future_valid[scene, slot]  # (A, delta)
         last = past[:, -1]  # (A, 2)
         both = pv[:, -1] & pv[:, -2] if pv.shape[1] > 1 else pv[:, -1] & False
-        speed0 = torch.linalg.norm(past[:, -1] - past[:, -2], dim=-1) / self.cfg.dt_s
-        speed0 = torch.where(both, speed0, torch.zeros_like(speed0))
+        vel0 = (past[:, -1] - past[:, -2]) / self.cfg.dt_s * both[:, None]  # (A, 2)
+        speed0 = torch.linalg.norm(vel0, dim=-1)  # (A,)
         if self.cfg.goal_grid:
             label = goal_cell_labels(fut, fv, last, self.cfg)
         else:
             label = batch.zone[scene, slot]
             label = torch.where((label >= 0) & (label < self.cfg.num_goals), label, -1)
-        return AgentSet(scene, slot, past, pv, fut, fv, last, speed0, label)
+        return AgentSet(scene, slot, past, pv, fut, fv, last, speed0, vel0, label)
 
     def encode(self, batch: SceneBatch, ag: AgentSet):
         """Stage 1 and 2: (stage1 output, q (A, m), F (A, f), goal logits (A, G) or None)."""
@@ -521,7 +574,7 @@ class Drogon(nn.Module):
             goal, z = None, None
         u = self.conditioning(q, feat, goal, z)  # (A, u_dim)
         skips = self.decoder.scene_skips(s1.scene_ctx)
-        context = self.decoder.agent_context(ag.last_xy_m, skips, ag.scene)
+        context = self.decoder.agent_context(ag.last_xy_m, ag.vel0_mps, skips, ag.scene)
         logits = phase_to_grid(self.decoder(u, context, 1))  # (A, T, S, S)
         y = subcell_argmax(logits, cfg.out_res_m)  # (A, T, 2)
         terms["recon"] = masked_mean(
@@ -604,7 +657,7 @@ class Drogon(nn.Module):
         else:
             u = self.conditioning(q[agent_idx], feat[agent_idx], None, None)
         skips = self.decoder.scene_skips(s1.scene_ctx)
-        context = self.decoder.agent_context(ag.last_xy_m, skips, ag.scene)
+        context = self.decoder.agent_context(ag.last_xy_m, ag.vel0_mps, skips, ag.scene)
         phase = self.decoder(u, context, kk)  # (A*kk, T, 2, 2, S/2, S/2)
         y = subcell_argmax_phase(phase, cfg.out_res_m)  # (A*kk, T, 2)
         traj = self.trajectories(y, ag.last_xy_m[agent_idx])  # (A*kk, delta, 2)

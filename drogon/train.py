@@ -276,7 +276,7 @@ def train(
     state_path = out / STATE_FILE
     if state_path.is_file():
         state = load_state(state_path)
-        check_resume(DrogonConfig.from_json(state["config"]), cfg)
+        check_resume(DrogonConfig.from_stored(state["config"]), cfg)
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])

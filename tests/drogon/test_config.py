@@ -62,3 +62,17 @@ def test_invalid_layouts_are_named():
         dataclasses.replace(CONFIGS["small"], out_size_px=30)
     with pytest.raises(ValueError, match="num_goals"):
         dataclasses.replace(CONFIGS["small"], goal_grid=True)
+
+
+def test_stored_configs_without_newer_fields_rebuild_the_old_model():
+    import json
+
+    from drogon.config import LEGACY_DEFAULTS
+
+    data = make_config("small").to_dict()
+    for key in LEGACY_DEFAULTS:
+        data.pop(key)
+    old = DrogonConfig.from_stored(json.dumps(data))
+    assert old.kinematic_context is False
+    new = make_config("small", overrides={"kinematic_context": True, "conv3d_time_stride": 2})
+    assert DrogonConfig.from_stored(new.to_json()) == new

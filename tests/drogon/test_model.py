@@ -20,10 +20,14 @@ def batch(scenes):
     return collate_scenes(scenes[:3], targets_only=True)
 
 
+KINEMATIC = {"kinematic_context": True, "conv3d_time_stride": 2}
+
+
+@pytest.mark.parametrize("options", [{}, KINEMATIC], ids=["plain", "kinematic"])
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
-def test_shapes_of_every_variant(variant, batch):
+def test_shapes_of_every_variant(variant, options, batch):
     torch.manual_seed(0)
-    cfg = make_config("small", variant)
+    cfg = make_config("small", variant, options)
     model = Drogon(cfg)
     out, terms = model(batch)
     a = int(batch.targets.sum())
@@ -58,9 +62,10 @@ def test_without_map_ignores_the_map(batch):
     assert not torch.allclose(b, full.predict(other, mode="single")["trajectories_m"])
 
 
-def test_stage1_shared_equals_per_agent(scenes):
+@pytest.mark.parametrize("options", [{}, KINEMATIC], ids=["plain", "kinematic"])
+def test_stage1_shared_equals_per_agent(scenes, options):
     torch.manual_seed(0)
-    model = Drogon(make_config("small")).eval()
+    model = Drogon(make_config("small", "drogon", options)).eval()
     scene = scenes[0]
     together = model.predict(collate_scenes([scene]), mode="single")["trajectories_m"]
     for k in range(scene.num_agents):
@@ -104,11 +109,12 @@ def test_prob_k_allots_samples_by_intention(batch):
     torch.testing.assert_close(single[:, 0], single[:, 2])
 
 
-def test_tiny_batch_overfits(tiny):
+@pytest.mark.parametrize("options", [{}, KINEMATIC], ids=["plain", "kinematic"])
+def test_tiny_batch_overfits(tiny, options):
     cfg_fn, scene = tiny
     torch.manual_seed(0)
     batch = collate_scenes([scene(0), scene(1)], targets_only=True)
-    model = Drogon(cfg_fn())
+    model = Drogon(cfg_fn(**options))
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
     start = time.perf_counter()
     first = None
