@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 log = logging.getLogger(__name__)
@@ -36,6 +36,7 @@ class DemoConfig:
         seed: the seed of everything.
         workers: parallel SUMO processes.
         closed_loop_episodes: episodes per planner/predictor pair and scenario.
+        sample_pictures: samples drawn (BEV panels, and with predictions).
     """
 
     scenarios: tuple[str, ...] = DEMO_SCENARIOS
@@ -45,7 +46,6 @@ class DemoConfig:
     workers: int = 2
     closed_loop_episodes: int = 3
     sample_pictures: int = 3
-    extra: dict = field(default_factory=dict)
 
 
 class Report:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from scenarios.build import sumo_binary  # the wheel's tools, found in one place
 from sim.conventions import (
     DT_S,
     class_from_sumo_vclass,
@@ -37,21 +38,6 @@ class SumoError(RuntimeError):
 
 class SimulationAlreadyRunning(SumoError):
     """A second libsumo simulation was requested in a process that already runs one."""
-
-
-def sumo_home() -> Path:
-    """SUMO_HOME of the eclipse-sumo wheel (never a system install)."""
-    import sumo  # the eclipse-sumo wheel
-
-    return Path(sumo.SUMO_HOME)
-
-
-def sumo_binary(name: str = "sumo") -> Path:
-    """Path of a SUMO tool (``sumo``, ``sumo-gui``, ``netconvert``, ...) from the wheel."""
-    path = sumo_home() / "bin" / name
-    if not path.exists():
-        raise FileNotFoundError(f"{name} not found in the eclipse-sumo wheel at {path}")
-    return path
 
 
 @dataclass(frozen=True)
