@@ -11,7 +11,8 @@ interpolation) on one scene with N agents; "per-agent loop" predicts the same
 agents one at a time, so Stage 1 runs N times. Latency does not depend on the
 weights or on the scene content, so a randomly initialised model on a random
 scene is used unless ``--ckpt`` is given. Medians over ``--repeats`` runs after
-warm-up.
+warm-up, and the fastest run (steadier than the median when other jobs share
+the CPU).
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ def one_agent(scene: SceneSample, k: int) -> SceneSample:
     return dataclasses.replace(scene, **{f: getattr(scene, f)[k : k + 1] for f in PER_AGENT_FIELDS})
 
 
-def median_ms(fn, repeats: int, warmup: int = 3) -> float:
+def times_ms(fn, repeats: int, warmup: int = 3) -> list[float]:
     for _ in range(warmup):
         fn()
     times = []
@@ -78,7 +79,7 @@ def median_ms(fn, repeats: int, warmup: int = 3) -> float:
         t = time.perf_counter()
         fn()
         times.append(1e3 * (time.perf_counter() - t))
-    return statistics.median(times)
+    return times
 
 
 def main() -> None:
@@ -104,19 +105,23 @@ def main() -> None:
     for n in [int(x) for x in args.agents.split(",")]:
         scene = random_scene(cfg, n)
         singles = [one_agent(scene, i) for i in range(n)]
-        shared = median_ms(lambda scene=scene: pred.predict(scene, args.k), args.repeats)
+        shared = times_ms(lambda scene=scene: pred.predict(scene, args.k), args.repeats)
 
         def loop(singles=singles) -> None:
             for s in singles:
                 pred.predict(s, args.k)
 
-        per_agent = median_ms(loop, max(3, args.repeats // 4), warmup=1)
+        per_agent = times_ms(loop, max(3, args.repeats // 4), warmup=1)
+        med_s, med_l = statistics.median(shared), statistics.median(per_agent)
         rows.append(
             {
                 "agents": n,
-                "shared_ms": shared,
-                "per_agent_loop_ms": per_agent,
-                "speedup": per_agent / shared,
+                "shared_ms": med_s,
+                "per_agent_loop_ms": med_l,
+                "speedup": med_l / med_s,
+                "shared_min_ms": min(shared),
+                "per_agent_loop_min_ms": min(per_agent),
+                "speedup_min": min(per_agent) / min(shared),
             }
         )
     print(
@@ -125,12 +130,16 @@ def main() -> None:
         f"{platform.processor() or platform.machine()}, torch {torch.__version__}, "
         f"{torch.get_num_threads()} threads; median of {args.repeats} runs\n"
     )
-    print("| Agents | Stage 1 shared (ms) | Per-agent loop (ms) | Speed-up |")
-    print("|---:|---:|---:|---:|")
+    print(
+        "| Agents | Stage 1 shared (ms) | Per-agent loop (ms) | Speed-up "
+        "| shared, fastest run (ms) | loop, fastest run (ms) | Speed-up (fastest) |"
+    )
+    print("|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(
             f"| {r['agents']} | {r['shared_ms']:.1f} | {r['per_agent_loop_ms']:.1f} | "
-            f"{r['speedup']:.1f}x |"
+            f"{r['speedup']:.1f}x | {r['shared_min_ms']:.1f} | {r['per_agent_loop_min_ms']:.1f} | "
+            f"{r['speedup_min']:.1f}x |"
         )
     if args.json:
         with open(args.json + ".tmp", "w") as f:

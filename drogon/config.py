@@ -134,7 +134,8 @@ class DrogonConfig:
         val_batches: validation batches per pass (bounds validation time).
         num_workers: DataLoader worker processes.
         cache_samples: keep the training samples in memory after their first read
-            (rasters as uint8, ~0.8 MB per scene; only with ``num_workers = 0``).
+            (rasters as uint8: ~0.8 MB of arrays, ~1.1 MB of process memory per
+            160x160 scene; only with ``num_workers = 0``).
             Reading and decompressing a shard sample costs more than a training
             step of it on a 2-core CPU.
         split_seed: seed of the by-scenario train/val/test split.
@@ -157,7 +158,7 @@ class DrogonConfig:
     stem_first_stride: int = 4
     map_channels: int = 8
     conv3d_channels: int = 32
-    conv3d_time_stride: int = 1
+    conv3d_time_stride: int = 2
     node_grid: int = 5
     d: int = 48
     rel_dim: int = 64
@@ -173,7 +174,7 @@ class DrogonConfig:
     dec_up_kernel: int = 1
     skip_channels: int = 6
     decoder_uses_f: bool = True
-    kinematic_context: bool = False
+    kinematic_context: bool = True
     heatmap_sigma_m: float = 2.0
     num_goals: int = 5
     # variant flags

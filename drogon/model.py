@@ -426,7 +426,7 @@ class HeatmapDecoder(nn.Module):
         r = x.shape[-1]
         x = x.reshape(a, per_agent, self.cfg.delta_out, 2, 2, r, r)  # (A, K, T, 2, 2, h, w)
         if fine is not None:
-            x = x + fine[:, None]
+            x = x + fine[:, None] if torch.is_grad_enabled() else x.add_(fine[:, None])
         return x.reshape(m, self.cfg.delta_out, 2, 2, r, r)  # (M, T, 2, 2, S/2, S/2)
 
 

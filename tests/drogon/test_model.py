@@ -20,10 +20,10 @@ def batch(scenes):
     return collate_scenes(scenes[:3], targets_only=True)
 
 
-KINEMATIC = {"kinematic_context": True, "conv3d_time_stride": 2}
+PLAIN = {"kinematic_context": False, "conv3d_time_stride": 1}  # the paper-literal decoder
 
 
-@pytest.mark.parametrize("options", [{}, KINEMATIC], ids=["plain", "kinematic"])
+@pytest.mark.parametrize("options", [PLAIN, {}], ids=["plain", "kinematic"])
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_shapes_of_every_variant(variant, options, batch):
     torch.manual_seed(0)
@@ -62,7 +62,7 @@ def test_without_map_ignores_the_map(batch):
     assert not torch.allclose(b, full.predict(other, mode="single")["trajectories_m"])
 
 
-@pytest.mark.parametrize("options", [{}, KINEMATIC], ids=["plain", "kinematic"])
+@pytest.mark.parametrize("options", [PLAIN, {}], ids=["plain", "kinematic"])
 def test_stage1_shared_equals_per_agent(scenes, options):
     torch.manual_seed(0)
     model = Drogon(make_config("small", "drogon", options)).eval()
@@ -109,7 +109,7 @@ def test_prob_k_allots_samples_by_intention(batch):
     torch.testing.assert_close(single[:, 0], single[:, 2])
 
 
-@pytest.mark.parametrize("options", [{}, KINEMATIC], ids=["plain", "kinematic"])
+@pytest.mark.parametrize("options", [PLAIN, {}], ids=["plain", "kinematic"])
 def test_tiny_batch_overfits(tiny, options):
     cfg_fn, scene = tiny
     torch.manual_seed(0)
