@@ -41,19 +41,14 @@ def const_vel_xy(past_xy_m: np.ndarray, past_valid: np.ndarray, delta: int) -> n
     Returns:
         ``(N, delta, 2)`` float64 positions at t0+1 .. t0+delta.
     """
-    past_xy_m = np.asarray(past_xy_m, np.float64)
+    from drogon.predictor import last_velocity_mps
+
     past_valid = np.asarray(past_valid, bool)
-    n, tau = past_valid.shape
-    idx = np.where(past_valid, np.arange(tau), -1)
-    last = idx.max(axis=1)
-    prev = np.where(idx < last[:, None], idx, -1).max(axis=1)
-    rows = np.arange(n)
-    p_last = past_xy_m[rows, np.maximum(last, 0)]
-    p_prev = past_xy_m[rows, np.maximum(prev, 0)]
-    gap = np.maximum(last - prev, 1)[:, None]
-    vel = np.where((prev >= 0)[:, None], (p_last - p_prev) / gap, 0.0)  # per step
+    tau = past_valid.shape[1]
+    vel, p_last = last_velocity_mps(past_xy_m, past_valid, dt_s=1.0)  # metres per step
+    last = np.where(past_valid, np.arange(tau), -1).max(axis=1)
     # Steps from the last valid observation to t0 + k.
-    steps = (tau - 1 - last)[:, None] + np.arange(1, delta + 1)[None]  # (N, delta)
+    steps = (tau - 1 - np.maximum(last, 0))[:, None] + np.arange(1, delta + 1)[None]  # (N, delta)
     return p_last[:, None] + vel[:, None] * steps[..., None]
 
 
