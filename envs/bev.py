@@ -74,6 +74,8 @@ class BevRenderer:
         self.lidar_scene = LidarScene.build(scene, self.config)
         self.road = road_polygons(scene)
         self.rng = np.random.default_rng(seed)
+        self._rast = None
+        self._rast_key: bytes | None = None
 
     @staticmethod
     def for_scenario(
@@ -85,6 +87,18 @@ class BevRenderer:
         from sim.lidar import sensor_pose
 
         return sensor_pose(np.array([x, y, 0.0]), yaw, self.config)
+
+    def _rasterizer(self, local_from_world: np.ndarray):
+        """The analytic rasterizer of one local frame, kept while that frame is asked for
+        (a scene sample draws its ``tau`` frames and its static map in one frame)."""
+        from sim.analytic import AnalyticRasterizer
+        from sim.bev import pose4
+
+        key = np.asarray(local_from_world, np.float64).tobytes()
+        if self._rast_key != key:
+            self._rast = AnalyticRasterizer(self.lidar_scene, pose4(local_from_world), self.grid)
+            self._rast_key = key
+        return self._rast
 
     def frames(
         self, local_from_world: np.ndarray, ego_poses: np.ndarray, agent_boxes: list
@@ -101,9 +115,7 @@ class BevRenderer:
         t4 = pose4(local_from_world)
         poses = [self._sensor(*p) for p in ego_poses]
         if self.kind == "analytic":
-            from sim.analytic import AnalyticRasterizer
-
-            rast = AnalyticRasterizer(self.lidar_scene, t4, self.grid)
+            rast = self._rasterizer(local_from_world)
             return np.stack(
                 [
                     rast.frame(b, p, exclude=len(b) - 1)

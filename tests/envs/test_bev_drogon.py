@@ -40,3 +40,23 @@ def test_drogon_adapter_shapes_with_an_untrained_model(make_env):
     assert (obs["pred_valid"][present].sum(1) == 40).all()
     np.testing.assert_allclose(obs["pred_weights"][present].sum(1), 1.0, rtol=1e-5)
     np.testing.assert_allclose(obs["pred_intention"][present].sum(1), 1.0, rtol=1e-5)
+
+
+def test_renderer_reuses_a_frame_only_for_the_same_local_frame(make_env):
+    from envs.bev import BevRenderer
+    from scenarios.scene import StaticScene
+    from sim.conventions import BevGrid, invert_se2, se2
+
+    env = make_env(warmup_s=(20.0, 20.0))
+    env.reset(seed=3)
+    scene = StaticScene.load(env.unwrapped.files.static_scene)
+    fresh = BevRenderer(scene, BevGrid(48, 1.0))
+    shared = BevRenderer(scene, BevGrid(48, 1.0))
+    a, b = invert_se2(se2(-15.0, 2.0, 0.4)), invert_se2(se2(10.0, -5.0, -1.2))
+    pose = (-15.0, 2.0, 0.4)
+    first = shared.static_map(a, pose)
+    other = shared.static_map(b, pose)
+    again = shared.static_map(a, pose)
+    np.testing.assert_array_equal(first, again)
+    np.testing.assert_array_equal(first, fresh.static_map(a, pose))
+    assert not np.array_equal(first, other)  # a new frame is not served from the cache
