@@ -311,9 +311,12 @@ def run_suite(
     else:
         import multiprocessing as mp
 
+        from sim.generate import single_threaded_children
+
         ctx = mp.get_context("spawn")
         # Group tasks by scenario so a worker keeps its env; imap keeps the order.
-        with ctx.Pool(workers, maxtasksperchild=None) as pool:
+        # One BLAS/torch thread per worker: W workers use W cores.
+        with single_threaded_children(), ctx.Pool(workers, maxtasksperchild=None) as pool:
             for row in pool.imap_unordered(_local_worker, [(t, cfg) for t in tasks], chunksize=1):
                 _got(row)
     key = lambda r: (r["planner"], r["predictor"], r["scenario"], r["episode"])  # noqa: E731

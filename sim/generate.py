@@ -250,7 +250,7 @@ _THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 @contextlib.contextmanager
-def _single_threaded_children():
+def single_threaded_children():
     """One BLAS/OpenMP thread per worker process: W workers use W cores, not W x cores.
 
     Spawned children read these at start-up; the parent's own settings come back after.
@@ -412,7 +412,7 @@ def generate(
                 )
         elif backend == "local":
             ctx = mp.get_context("spawn")
-            with _single_threaded_children(), ProcessPoolExecutor(
+            with single_threaded_children(), ProcessPoolExecutor(
                 max_workers=workers, mp_context=ctx
             ) as pool:
                 pending = {
