@@ -116,6 +116,13 @@ def _names(value: str, what: str) -> tuple[str, ...]:
     help="Videos per pair.",
 )
 @click.option("--by-scenario", is_flag=True, help="Also print the table per scenario.")
+@click.option(
+    "--plot",
+    "plot_path",
+    default=None,
+    type=click.Path(dir_okay=False),
+    help="Draw collision rate (95 % CI), completion and score per pair into this PNG.",
+)
 def closed_loop(
     planners,
     predictors,
@@ -135,6 +142,7 @@ def closed_loop(
     video_dir,
     video_episodes,
     by_scenario,
+    plot_path,
 ) -> None:
     """Run a closed-loop suite and print the planners x predictors table (Markdown)."""
     from envs.config import ConfigError, IntersectionConfig
@@ -185,6 +193,10 @@ def closed_loop(
     if by_scenario:
         click.echo("")
         click.echo(markdown_table(result["by_scenario"], by_scenario=True))
+    if plot_path:
+        from envs.plots import plot_suite
+
+        click.echo(f"plot: {plot_suite(result['table'], plot_path)}")
     if json_path:
         click.echo(f"results: {write_json(result, json_path)}")
     else:

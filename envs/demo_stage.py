@@ -44,6 +44,17 @@ def closed_loop_stage(out: Path, cfg, rep, checkpoint: Path) -> dict:
     if "drogon" not in predictors:
         text += f"\nNo DROGON checkpoint at `{checkpoint}`: DROGON was left out.\n"
     rep.add(text)
+    from envs.plots import plot_suite
+
+    png = plot_suite(
+        result["table"],
+        Path(out) / "figures" / "closed_loop.png",
+        title=f"closed loop on {', '.join(cfg.scenarios)}",
+    )
+    rep.image(
+        f"figures/{png.name}",
+        "collision rate (95 % Wilson interval), route completion and score per planner/predictor",
+    )
     for row in result["rows"]:
         if row.get("video"):
             rel = Path(row["video"]).relative_to(Path(out))

@@ -75,7 +75,8 @@ def test_cli_local_workers_match_one_process(scenario_dir, tmp_path):
     r2 = CliRunner().invoke(
         closed_loop,
         args
-        + ["--workers", "2", "--json", str(tmp_path / "b.json"), "--video", str(tmp_path / "vid")],
+        + ["--workers", "2", "--json", str(tmp_path / "b.json"), "--video", str(tmp_path / "vid")]
+        + ["--plot", str(tmp_path / "suite.png")],
     )
     assert r1.exit_code == 0, r1.output
     assert r2.exit_code == 0, r2.output
@@ -85,3 +86,4 @@ def test_cli_local_workers_match_one_process(scenario_dir, tmp_path):
         {k: v for k, v in r.items() if k not in drop} for r in rows[1]
     ]
     assert list((tmp_path / "vid").iterdir())
+    assert (tmp_path / "suite.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
