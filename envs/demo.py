@@ -161,15 +161,18 @@ def predict_stage(out: Path, data: Path, cfg: DemoConfig, rep: Report, checkpoin
     grid = BevGrid(ds[0].bev.shape[-1], float(ds.config["windows"]["grid"]["res_m"]))
     picks = [i for i in range(len(ds)) if ds[i].num_agents >= 3][: cfg.sample_pictures]
     picks = picks or list(range(min(cfg.sample_pictures, len(ds))))
-    fig, axes = plt.subplots(1, len(picks), figsize=(4.2 * len(picks), 4.4), dpi=110,
-                             squeeze=False)
+    fig, axes = plt.subplots(1, len(picks), figsize=(4.2 * len(picks), 4.4), dpi=110, squeeze=False)
     for ax, i in zip(axes[0], picks, strict=True):
         s = ds[i]
         p = pred.predict(s, 20)
-        draw_paper_style(ax, s, grid, predictions=p.trajectories_m,
-                         title=f"sample {i}: DROGON-Prob-20")
-    fig.suptitle("20 predicted trajectories per agent (thin), past (solid), ground truth "
-                 "future (white dashed); gray = non-drivable", fontsize=9)
+        draw_paper_style(
+            ax, s, grid, predictions=p.trajectories_m, title=f"sample {i}: DROGON-Prob-20"
+        )
+    fig.suptitle(
+        "20 predicted trajectories per agent (thin), past (solid), ground truth "
+        "future (white dashed); gray = non-drivable",
+        fontsize=9,
+    )
     fig.tight_layout()
     png = out / "figures" / "predictions.png"
     fig.savefig(png)

@@ -266,7 +266,8 @@ class SumoSimulation:
         # A teleporting vehicle (time-to-teleport) is off the road and reports invalid
         # 2-value positions: leave it out of the frame until it is back.
         ids = sorted(
-            (v for v in res if len(res[v].get(tc.VAR_POSITION3D, ())) == 3), key=self._order.__getitem__
+            (v for v in res if len(res[v].get(tc.VAR_POSITION3D, ())) == 3),
+            key=self._order.__getitem__,
         )
         n = len(ids)
         rows = [res[v] for v in ids]
