@@ -33,12 +33,7 @@ format: setup
 	$(BIN)/ruff format scenarios sim drogon envs tests bench
 
 bench: setup
-	$(BIN)/python bench/bench_scenarios.py --count 200 --seed 0
-	$(BIN)/python bench/bench_record.py --repeats 3 --seconds 120 --hid --workers 2
-	$(BIN)/python bench/bench_lidar.py --frames 40 --repeats 5 --analytic
-	$(BIN)/python bench/bench_inference.py --ckpt checkpoints/drogon-small/model.safetensors --repeats 10 --threads 1 --json bench/results/bench_inference.json
-	$(BIN)/python bench/bench_env.py
-	$(BIN)/python bench/bench_ethucy.py
+	$(BIN)/drogon-sim bench --out bench/results/bench.md --json bench/results/bench.json
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

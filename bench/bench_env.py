@@ -36,6 +36,7 @@ import json  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
+from collections.abc import Callable  # noqa: E402
 
 
 def run_sumo(
@@ -46,7 +47,15 @@ def run_sumo(
     seconds: float,
     seed: int,
     period: int = 1,
+    cut_episode: bool = False,
 ) -> dict:
+    """One run of the SUMO env for about ``seconds`` of wall time.
+
+    With ``cut_episode`` the run stops as soon as ``seconds`` have passed, counting the
+    unfinished episode's simulated time so far (for slow cases such as DROGON, whose
+    episodes last about as long in wall time as in simulated time); otherwise the last
+    episode is finished first.
+    """
     import gymnasium as gym
 
     import envs  # noqa: F401
@@ -75,9 +84,11 @@ def run_sumo(
                 obs, _, term, trunc, info = env.step(pl.act(obs))
                 steps += 1
                 if term or trunc:
+                    episodes += 1
+                    break
+                if cut_episode and time.perf_counter() - t0 >= seconds:
                     break
             sim_s += info["time_s"]
-            episodes += 1
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         env.close()
@@ -147,6 +158,69 @@ def run_highway(seconds: float, seed: int) -> dict:
     }
 
 
+HIGHWAY = "highway-env intersection-v0"
+"""Name of the baseline case in :func:`default_cases` (ratios are taken against it)."""
+
+
+def default_cases(
+    scenario: str = "urban-4way-signal",
+    seconds: float = 10.0,
+    seed: int = 0,
+    replan_hz: float = 2.0,
+    drogon: bool = False,
+) -> dict[str, Callable[[], dict]]:
+    """The measured cases, name -> zero-argument function returning one run's rates."""
+    cases: dict[str, Callable[[], dict]] = {
+        "sumo idm + const-vel": lambda: run_sumo(
+            scenario, "idm", "const-vel", replan_hz, seconds, seed
+        ),
+        "sumo prediction + const-vel": lambda: run_sumo(
+            scenario, "prediction", "const-vel", replan_hz, seconds, seed
+        ),
+        "sumo idm + const-vel, 2 Hz decisions": lambda: run_sumo(
+            scenario, "idm", "const-vel", replan_hz, seconds, seed, period=5
+        ),
+        "sumo runner alone (no env; ceiling)": lambda: run_runner(scenario, seconds, seed),
+        HIGHWAY: lambda: run_highway(seconds, seed),
+    }
+    if drogon:
+        cases["sumo prediction + drogon 2 Hz"] = lambda: run_sumo(
+            scenario, "prediction", "drogon", 2.0, seconds, seed, cut_episode=True
+        )
+    return cases
+
+
+def measure_cases(
+    cases: dict[str, Callable[[], dict]], repeats: int = 3, baseline: str | None = HIGHWAY
+) -> dict[str, dict]:
+    """Run every case ``repeats`` times, interleaved, and take medians.
+
+    Returns:
+        name -> ``sim_s_per_wall_s``, ``sim_s_per_cpu_s``, ``steps_per_s`` (medians),
+        ``episodes`` (summed), ``vs_highway_wall`` / ``vs_highway_cpu`` (ratios of the
+        medians to the ``baseline`` case's; absent without a baseline) and ``runs``.
+    """
+    runs: dict[str, list[dict]] = {k: [] for k in cases}
+    for _ in range(repeats):
+        for name, fn in cases.items():  # interleaved, so load changes hit every case alike
+            runs[name].append(fn())
+    out: dict[str, dict] = {}
+    for name, rs in runs.items():
+        out[name] = {
+            "sim_s_per_wall_s": statistics.median(r["sim_s_per_wall_s"] for r in rs),
+            "sim_s_per_cpu_s": statistics.median(r["sim_s_per_cpu_s"] for r in rs),
+            "steps_per_s": statistics.median(r["steps_per_s"] for r in rs),
+            "episodes": sum(r["episodes"] for r in rs),
+            "runs": rs,
+        }
+    if baseline is not None and baseline in out:
+        hw, hw_cpu = out[baseline]["sim_s_per_wall_s"], out[baseline]["sim_s_per_cpu_s"]
+        for r in out.values():
+            r["vs_highway_wall"] = r["sim_s_per_wall_s"] / hw
+            r["vs_highway_cpu"] = r["sim_s_per_cpu_s"] / hw_cpu
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scenario", default="urban-4way-signal")
@@ -163,53 +237,17 @@ def main() -> None:
         torch.set_num_threads(1)
     except ImportError:
         pass
-    cases = {
-        "sumo idm + const-vel": lambda: run_sumo(
-            args.scenario, "idm", "const-vel", args.replan_hz, args.seconds, args.seed
-        ),
-        "sumo prediction + const-vel": lambda: run_sumo(
-            args.scenario, "prediction", "const-vel", args.replan_hz, args.seconds, args.seed
-        ),
-        "sumo idm + const-vel, 2 Hz decisions": lambda: run_sumo(
-            args.scenario, "idm", "const-vel", args.replan_hz, args.seconds, args.seed, period=5
-        ),
-        "sumo runner alone (no env; ceiling)": lambda: run_runner(
-            args.scenario, args.seconds, args.seed
-        ),
-        "highway-env intersection-v0": lambda: run_highway(args.seconds, args.seed),
-    }
-    if args.drogon:
-        cases["sumo prediction + drogon 2 Hz"] = lambda: run_sumo(
-            args.scenario, "prediction", "drogon", 2.0, args.seconds, args.seed
-        )
-    runs: dict[str, list[dict]] = {k: [] for k in cases}
-    for _ in range(args.repeats):
-        for name, fn in cases.items():  # interleaved, so load changes hit every case alike
-            runs[name].append(fn())
-    hw_runs = runs["highway-env intersection-v0"]
-    hw = statistics.median(r["sim_s_per_wall_s"] for r in hw_runs)
-    hw_cpu = statistics.median(r["sim_s_per_cpu_s"] for r in hw_runs)
+    cases = default_cases(args.scenario, args.seconds, args.seed, args.replan_hz, args.drogon)
+    out = measure_cases(cases, args.repeats)
     print(
         "| case | sim s / wall s (median) | sim s / CPU s | env steps / s | episodes | vs highway-env (wall, CPU) |"
     )
     print("|---|---|---|---|---|---|")
-    out = {}
-    for name, rs in runs.items():
-        med = statistics.median(r["sim_s_per_wall_s"] for r in rs)
-        cpu = statistics.median(r["sim_s_per_cpu_s"] for r in rs)
-        sps = statistics.median(r["steps_per_s"] for r in rs)
-        eps = sum(r["episodes"] for r in rs)
-        out[name] = {
-            "sim_s_per_wall_s": med,
-            "sim_s_per_cpu_s": cpu,
-            "steps_per_s": sps,
-            "episodes": eps,
-            "vs_highway_wall": med / hw,
-            "vs_highway_cpu": cpu / hw_cpu,
-            "runs": rs,
-        }
+    for name, r in out.items():
         print(
-            f"| {name} | {med:.1f} | {cpu:.1f} | {sps:.0f} | {eps} | {med / hw:.1f}x, {cpu / hw_cpu:.1f}x |"
+            f"| {name} | {r['sim_s_per_wall_s']:.1f} | {r['sim_s_per_cpu_s']:.1f} | "
+            f"{r['steps_per_s']:.0f} | {r['episodes']} | "
+            f"{r['vs_highway_wall']:.1f}x, {r['vs_highway_cpu']:.1f}x |"
         )
     if args.json:
         with open(args.json, "w") as f:

@@ -82,6 +82,55 @@ def times_ms(fn, repeats: int, warmup: int = 3) -> list[float]:
     return times
 
 
+def make_predictor(
+    config: str = "small", ckpt: str | None = None, mode: str = "prob"
+) -> DrogonPredictor:
+    """The checkpoint's predictor, or a seeded random initialisation of ``config``."""
+    if ckpt:
+        return DrogonPredictor.from_checkpoint(ckpt, mode=mode)
+    torch.manual_seed(0)
+    return DrogonPredictor(Drogon(make_config(config)), mode=mode)
+
+
+def measure_latency(
+    pred: DrogonPredictor, agents: list[int], k: int = 20, repeats: int = 20
+) -> list[dict]:
+    """Per-scene latency with Stage 1 shared vs a per-agent loop, for each agent count.
+
+    Returns:
+        One dict per agent count: ``agents``, medians ``shared_ms`` and
+        ``per_agent_loop_ms``, ``speedup`` (loop / shared), the fastest runs
+        (``shared_min_ms``, ``per_agent_loop_min_ms``, ``speedup_min``) and the
+        per-run lists ``shared_runs_ms`` and ``per_agent_loop_runs_ms``.
+    """
+    rows = []
+    for n in agents:
+        scene = random_scene(pred.cfg, n)
+        singles = [one_agent(scene, i) for i in range(n)]
+        shared = times_ms(lambda scene=scene: pred.predict(scene, k), repeats)
+
+        def loop(singles=singles) -> None:
+            for s in singles:
+                pred.predict(s, k)
+
+        per_agent = times_ms(loop, max(3, repeats // 4), warmup=1)
+        med_s, med_l = statistics.median(shared), statistics.median(per_agent)
+        rows.append(
+            {
+                "agents": n,
+                "shared_ms": med_s,
+                "per_agent_loop_ms": med_l,
+                "speedup": med_l / med_s,
+                "shared_min_ms": min(shared),
+                "per_agent_loop_min_ms": min(per_agent),
+                "speedup_min": min(per_agent) / min(shared),
+                "shared_runs_ms": shared,
+                "per_agent_loop_runs_ms": per_agent,
+            }
+        )
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default="small")
@@ -95,35 +144,9 @@ def main() -> None:
     args = ap.parse_args()
 
     torch.set_num_threads(args.threads)
-    if args.ckpt:
-        pred = DrogonPredictor.from_checkpoint(args.ckpt, mode=args.mode)
-    else:
-        torch.manual_seed(0)
-        pred = DrogonPredictor(Drogon(make_config(args.config)), mode=args.mode)
+    pred = make_predictor(args.config, args.ckpt, args.mode)
     cfg = pred.cfg
-    rows = []
-    for n in [int(x) for x in args.agents.split(",")]:
-        scene = random_scene(cfg, n)
-        singles = [one_agent(scene, i) for i in range(n)]
-        shared = times_ms(lambda scene=scene: pred.predict(scene, args.k), args.repeats)
-
-        def loop(singles=singles) -> None:
-            for s in singles:
-                pred.predict(s, args.k)
-
-        per_agent = times_ms(loop, max(3, args.repeats // 4), warmup=1)
-        med_s, med_l = statistics.median(shared), statistics.median(per_agent)
-        rows.append(
-            {
-                "agents": n,
-                "shared_ms": med_s,
-                "per_agent_loop_ms": med_l,
-                "speedup": med_l / med_s,
-                "shared_min_ms": min(shared),
-                "per_agent_loop_min_ms": min(per_agent),
-                "speedup_min": min(per_agent) / min(shared),
-            }
-        )
+    rows = measure_latency(pred, [int(x) for x in args.agents.split(",")], args.k, args.repeats)
     print(
         f"DROGON `{cfg.name}` ({cfg.variant}), K={args.k} ({args.mode}), "
         f"{cfg.delta_out} heatmaps of {cfg.out_size_px}x{cfg.out_size_px}; CPU: "

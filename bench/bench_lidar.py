@@ -215,10 +215,40 @@ def run(ls: lidar.LidarScene, agents: lidar.AgentBoxes, frames: int, seed: int) 
     return out
 
 
-def compare_analytic(
+def measure_step(
+    scene: StaticScene, agents: lidar.AgentBoxes, step_deg: float, frames: int, repeats: int
+) -> dict[str, float]:
+    """Median over ``repeats`` of :func:`run` at one azimuth step (seconds per frame per stage).
+
+    Returns:
+        The medians of :func:`run`'s keys, plus ``build_s`` (``LidarScene.build``),
+        ``rays`` and ``cpu_runs`` (CPU seconds per frame of every repeat).
+    """
+    cfg = lidar.LidarConfig(azimuth_step_deg=step_deg)
+    t = time.perf_counter()
+    ls = lidar.LidarScene.build(scene, cfg)
+    build_s = time.perf_counter() - t
+    runs = [run(ls, agents, frames, seed=r) for r in range(repeats)]
+    med = {k: statistics.median(r.get(k, 0.0) for r in runs) for k in runs[0]}
+    med.update(
+        build_s=build_s,
+        rays=float(cfg.num_beams * cfg.num_azimuths),
+        cpu_runs=[r["cpu"] for r in runs],
+    )
+    return med
+
+
+def analytic_comparison(
     ls: lidar.LidarScene, agents: lidar.AgentBoxes, frames: int, window: int
-) -> None:
-    """LiDAR path vs :class:`sim.analytic.AnalyticRasterizer`: speed and similarity."""
+) -> dict:
+    """LiDAR path vs :class:`sim.analytic.AnalyticRasterizer` on the same frames.
+
+    Returns:
+        ``frames`` compared, CPU seconds per frame of each path (``lidar_cpu_s``,
+        ``analytic_cpu_s``; the analytic per-window set-up included), per-channel
+        ``mae`` and ``pearson_r`` on cells both occupy (height, intensity, density)
+        and the occupied-cell ``iou``.
+    """
     from sim.analytic import AnalyticRasterizer
 
     poses = ego_poses(frames, ls.config)
@@ -249,19 +279,40 @@ def compare_analytic(
                 mae[c].append(np.abs(ref[c] - an[c])[both].mean())
                 corr[c].append(np.corrcoef(ref[c][both], an[c][both])[0, 1])
     n = (frames // window) * window
+    if n == 0:
+        raise ValueError(f"analytic comparison needs frames >= window, got {frames} < {window}")
+    return {
+        "frames": n,
+        "window": window,
+        "lidar_cpu_s": t_lidar / n,
+        "analytic_cpu_s": t_an / n,
+        "mae": [float(np.mean(m)) for m in mae],
+        "pearson_r": [float(np.mean(r)) for r in corr],
+        "iou": float(np.mean(iou)),
+    }
+
+
+def compare_analytic(
+    ls: lidar.LidarScene, agents: lidar.AgentBoxes, frames: int, window: int
+) -> None:
+    """Print :func:`analytic_comparison` as Markdown tables."""
+    c = analytic_comparison(ls, agents, frames, window)
+    n = c["frames"]
     print(
         f"\nLiDAR path vs analytic rasterizer, {n} frames in windows of {window} "
         "(the analytic per-window set-up is included):\n"
     )
     print("| path | CPU ms/frame | frames/s per core |")
     print("|---|---|---|")
-    print(f"| LiDAR scan + projection | {1e3 * t_lidar / n:.2f} | {n / t_lidar:.0f} |")
-    print(f"| analytic | {1e3 * t_an / n:.2f} | {n / t_an:.0f} |")
+    print(
+        f"| LiDAR scan + projection | {1e3 * c['lidar_cpu_s']:.2f} | {1 / c['lidar_cpu_s']:.0f} |"
+    )
+    print(f"| analytic | {1e3 * c['analytic_cpu_s']:.2f} | {1 / c['analytic_cpu_s']:.0f} |")
     print("\n| similarity (mean over frames) | height | intensity | density |")
     print("|---|---|---|---|")
-    print("| MAE on cells both occupy | " + " | ".join(f"{np.mean(m):.3f}" for m in mae) + " |")
-    print("| Pearson r on those cells | " + " | ".join(f"{np.mean(r):.3f}" for r in corr) + " |")
-    print(f"\noccupied-cell IoU (density > 0): {np.mean(iou):.3f}")
+    print("| MAE on cells both occupy | " + " | ".join(f"{m:.3f}" for m in c["mae"]) + " |")
+    print("| Pearson r on those cells | " + " | ".join(f"{r:.3f}" for r in c["pearson_r"]) + " |")
+    print(f"\noccupied-cell IoU (density > 0): {c['iou']:.3f}")
 
 
 def save_png(ls: lidar.LidarScene, agents: lidar.AgentBoxes, path: Path) -> None:
@@ -366,19 +417,13 @@ def main() -> None:
     variants = [(float(s), agents, "") for s in args.steps.split(",")]
     variants.append((variants[0][0], agents_subset(agents, 1), " (ego only, no agents)"))
     for step, ag, note in variants:
-        cfg = lidar.LidarConfig(azimuth_step_deg=step)
-        t = time.perf_counter()
-        ls = lidar.LidarScene.build(scene, cfg)
-        build_s = time.perf_counter() - t
-        runs = [run(ls, ag, args.frames, seed=r) for r in range(args.repeats)]
-        med = {k: statistics.median(r.get(k, 0.0) for r in runs) for k in runs[0]}
-        rays = cfg.num_beams * cfg.num_azimuths
+        med = measure_step(scene, ag, step, args.frames, args.repeats)
         cells = " | ".join(f"{1e3 * med.get(s, 0.0):.2f}" for s in stages)
         print(
-            f"| {step}{note} | {rays} | {med['points']:.0f} | {cells} | {1e3 * med['cpu']:.2f} | "
-            f"{1 / med['cpu']:.0f} | {1 / med['wall']:.0f} |"
+            f"| {step}{note} | {med['rays']:.0f} | {med['points']:.0f} | {cells} | "
+            f"{1e3 * med['cpu']:.2f} | {1 / med['cpu']:.0f} | {1 / med['wall']:.0f} |"
         )
-    print(f"\n(LidarScene.build: {build_s:.2f} s per scene and config)")
+    print(f"\n(LidarScene.build: {med['build_s']:.2f} s per scene and config)")
     if args.analytic:
         compare_analytic(lidar.LidarScene.build(scene), agents, args.frames, window=10)
     if args.png:

@@ -37,6 +37,73 @@ def sumo_only_fps(files, seconds: float, seed: int) -> float:
         return n / (time.perf_counter() - t)
 
 
+def measure_recording(
+    names: tuple[str, ...] = PRESETS,
+    seconds: float = 120.0,
+    repeats: int = 3,
+    warmup_s: float = 30.0,
+) -> list[dict]:
+    """Recorded frames/s (one worker) and bare SUMO steps/s per preset, medians over repeats.
+
+    Returns:
+        One dict per preset: ``scenario``, ``record_fps``, ``sumo_only_fps``,
+        ``mean_agents_per_frame`` (medians) and the per-repeat lists ``record_fps_runs``,
+        ``sumo_only_fps_runs``.
+    """
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            files = build(presets.get_preset(name), Path(tmp) / name)
+            cfg = RecordConfig(warmup_s=warmup_s, duration_s=seconds)
+            fps, base, agents = [], [], []
+            for r in range(repeats):
+                tracks, ev = record_episode(files, seed=r, config=cfg)
+                fps.append(tracks.num_frames / ev.wall_s)
+                agents.append(float(tracks.valid.sum(axis=0).mean()))
+                base.append(sumo_only_fps(files, seconds + cfg.warmup_s, seed=r))
+            rows.append(
+                {
+                    "scenario": name,
+                    "record_fps": statistics.median(fps),
+                    "sumo_only_fps": statistics.median(base),
+                    "mean_agents_per_frame": statistics.median(agents),
+                    "record_fps_runs": fps,
+                    "sumo_only_fps_runs": base,
+                }
+            )
+    return rows
+
+
+def measure_hid_scale(
+    count: int = 213, workers: int = 2, progress: bool = True, seed: int = 0
+) -> dict:
+    """Wall time of a tracks-only generation over ``count`` sampled scenarios (HID scale).
+
+    Returns:
+        ``sim.generate.generate``'s summary plus ``total_wall_s`` (scenario builds
+        included) and ``workers``.
+    """
+    from sim.generate import GenerateConfig, generate
+
+    cfg = GenerateConfig(
+        record=RecordConfig(warmup_s=20.0, duration_s=28.0, max_egos=0),
+        rasterizer="none",
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        summary = generate(
+            f"random:{count}",
+            count,
+            Path(tmp) / "hid",
+            seed=seed,
+            workers=workers,
+            config=cfg,
+            progress=progress,
+        )
+        wall = time.perf_counter() - t
+    return {**summary, "total_wall_s": wall, "workers": workers}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--repeats", type=int, default=3)
@@ -47,25 +114,7 @@ def main() -> None:
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for name in PRESETS:
-            files = build(presets.get_preset(name), Path(tmp) / name)
-            cfg = RecordConfig(warmup_s=30.0, duration_s=args.seconds)
-            fps, base, agents = [], [], []
-            for r in range(args.repeats):
-                tracks, ev = record_episode(files, seed=r, config=cfg)
-                fps.append(tracks.num_frames / ev.wall_s)
-                agents.append(float(tracks.valid.sum(axis=0).mean()))
-                base.append(sumo_only_fps(files, args.seconds + cfg.warmup_s, seed=r))
-            rows.append(
-                {
-                    "scenario": name,
-                    "record_fps": statistics.median(fps),
-                    "sumo_only_fps": statistics.median(base),
-                    "mean_agents_per_frame": statistics.median(agents),
-                }
-            )
+    rows = measure_recording(PRESETS, args.seconds, args.repeats)
     print(
         "| scenario | agents/frame | SUMO step only (frames/s) | recording (frames/s/worker) | ratio |"
     )
@@ -77,28 +126,10 @@ def main() -> None:
         )
     result = {"recording": rows}
     if args.hid:
-        from sim.generate import GenerateConfig, generate
-
-        cfg = GenerateConfig(
-            record=RecordConfig(warmup_s=20.0, duration_s=28.0, max_egos=0),
-            rasterizer="none",
-        )
-        with tempfile.TemporaryDirectory() as tmp:
-            t = time.perf_counter()
-            summary = generate(
-                "random:213",
-                213,
-                Path(tmp) / "hid",
-                seed=0,
-                workers=args.workers,
-                config=cfg,
-                progress=True,
-            )
-            wall = time.perf_counter() - t
-        result["hid_scale"] = {**summary, "total_wall_s": wall, "workers": args.workers}
+        result["hid_scale"] = hid = measure_hid_scale(213, args.workers)
         print(
-            f"\nHID-scale: 213 scenarios, {summary['frames']:,} frames in {wall:.0f} s wall "
-            f"({args.workers} workers, scenario builds included)"
+            f"\nHID-scale: 213 scenarios, {hid['frames']:,} frames in {hid['total_wall_s']:.0f} s "
+            f"wall ({args.workers} workers, scenario builds included)"
         )
     (out / "bench_record.json").write_text(json.dumps(result, indent=1))
 

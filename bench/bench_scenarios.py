@@ -34,30 +34,40 @@ def _stats(xs: list[float]) -> str:
     return f"{statistics.mean(s):.3f} | {statistics.median(s):.3f} | {p95:.3f} | {s[-1]:.3f}"
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--count", type=int, default=200)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=None, help="Build here (default: a temp folder).")
-    ap.add_argument("--keep", action="store_true", help="Keep the built folders.")
-    args = ap.parse_args()
-    logging.basicConfig(level=logging.WARNING)
+def measure_builds(
+    count: int = 200, seed: int = 0, out: Path | None = None, progress: bool = True
+) -> dict:
+    """Sample ``count`` specs with ``seed`` and build each one.
 
-    out = args.out or Path(tempfile.mkdtemp(prefix="bench-scenarios-"))
+    Args:
+        count: specs to sample.
+        seed: sampler seed.
+        out: build here and keep the folders (default: a temp folder, removed).
+        progress: show a tqdm bar.
+
+    Returns:
+        ``count``, ``seed``, ``sample_s`` (sampling all specs), ``built`` (count),
+        ``build_s`` (seconds per built scenario, in build order), ``reasons``
+        (rejection reason -> count; ``build: ...`` ones are netconvert/build failures),
+        ``by_kind`` / ``by_arms`` (build seconds by control kind / arm count),
+        ``patches`` / ``objects`` (static-scene sizes per built scenario).
+    """
+    root = out or Path(tempfile.mkdtemp(prefix="bench-scenarios-"))
     t_sample = time.perf_counter()
-    specs, rejected = sample_specs_with_rejects(args.count, args.seed)
+    specs, rejected = sample_specs_with_rejects(count, seed)
     t_sample = time.perf_counter() - t_sample
-    reasons = collections.Counter()
+    reasons: collections.Counter[str] = collections.Counter()
     for r in rejected:
         reasons["spec: " + r.reason] += 1
     times: list[float] = []
     by_kind: dict[str, list[float]] = collections.defaultdict(list)
     by_arms: dict[int, list[float]] = collections.defaultdict(list)
     patches, objects = [], []
-    for spec in tqdm([s for s in specs if s is not None], desc="building", unit="scenario"):
+    todo = [s for s in specs if s is not None]
+    for spec in tqdm(todo, desc="building", unit="scenario", disable=not progress):
         t0 = time.perf_counter()
         try:
-            files = build(spec, out / spec.name, overwrite=True)
+            files = build(spec, root / spec.name, overwrite=True)
         except BuildError as e:
             reasons[f"build: {str(e)[:80]}"] += 1
             continue
@@ -68,8 +78,39 @@ def main() -> None:
         scene = StaticScene.load(files.static_scene)
         patches.append(len(scene.ground))
         objects.append(len(scene.objects))
+    if out is None:
+        shutil.rmtree(root, ignore_errors=True)
+    return {
+        "count": count,
+        "seed": seed,
+        "sample_s": t_sample,
+        "built": len(times),
+        "build_s": times,
+        "reasons": dict(reasons),
+        "by_kind": dict(by_kind),
+        "by_arms": dict(by_arms),
+        "patches": patches,
+        "objects": objects,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--count", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=None, help="Build here (default: a temp folder).")
+    ap.add_argument("--keep", action="store_true", help="Keep the built folders.")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+
+    out = args.out or Path(tempfile.mkdtemp(prefix="bench-scenarios-"))
+    m = measure_builds(args.count, args.seed, out)
     if not args.keep and args.out is None:
         shutil.rmtree(out, ignore_errors=True)
+    times, by_kind, by_arms = m["build_s"], m["by_kind"], m["by_arms"]
+    patches, objects = m["patches"], m["objects"]
+    reasons = collections.Counter(m["reasons"])
+    t_sample = m["sample_s"]
 
     n_rej = args.count - len(times)
     print(f"### Scenario sampler + build, {args.count} specs, seed {args.seed}\n")

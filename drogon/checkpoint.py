@@ -64,14 +64,40 @@ def save_model(path: str | Path, model: Drogon, meta: dict[str, Any] | None = No
     return path
 
 
+def _config_from(text: object, where: Path, what: str) -> DrogonConfig:
+    """The stored config JSON of a checkpoint -> DrogonConfig, or a CheckpointError naming why."""
+    if not isinstance(text, str):
+        raise CheckpointError(f"{where}: no {what} (not a drogon-sim checkpoint?)")
+    try:
+        return DrogonConfig.from_stored(text)
+    except (ValueError, TypeError) as exc:  # unknown keys, bad JSON, invalid values
+        raise CheckpointError(
+            f"{where}: its {what} does not fit this version's DrogonConfig: {exc}"
+        ) from None
+
+
 def read_metadata(path: str | Path) -> tuple[DrogonConfig, dict[str, Any]]:
-    """Config and meta of a model checkpoint, without loading the weights."""
+    """Config and meta of a model checkpoint, without loading the weights.
+
+    Raises:
+        FileNotFoundError: no checkpoint at ``path``.
+        CheckpointError: not a safetensors file, another format, or a config this
+            version cannot build (the message names the file and the fields).
+    """
     p = resolve_model_path(path)
-    with safe_open(str(p), framework="pt") as f:
-        md = f.metadata() or {}
+    try:
+        with safe_open(str(p), framework="pt") as f:
+            md = f.metadata() or {}
+    except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types
+        raise CheckpointError(f"{p}: not a readable safetensors file: {exc}") from None
     if md.get("format") != FORMAT:
         raise CheckpointError(f"{p}: format {md.get('format')!r}, expected {FORMAT!r}")
-    return DrogonConfig.from_stored(md["drogon_config"]), json.loads(md.get("meta", "{}"))
+    cfg = _config_from(md.get("drogon_config"), p, "drogon_config metadata")
+    try:
+        meta = json.loads(md.get("meta", "{}"))
+    except ValueError as exc:
+        raise CheckpointError(f"{p}: unreadable meta metadata: {exc}") from None
+    return cfg, meta if isinstance(meta, dict) else {}
 
 
 def load_model(
@@ -80,13 +106,25 @@ def load_model(
     """Rebuild a model from a checkpoint (eval mode) and return it with its meta."""
     cfg, meta = read_metadata(path)
     model = Drogon(cfg)
-    state = load_file(str(resolve_model_path(path)), device="cpu")
-    missing, unexpected = model.load_state_dict(state, strict=False)
-    if missing or unexpected:
+    p = resolve_model_path(path)
+    try:
+        state = load_file(str(p), device="cpu")
+    except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types
+        raise CheckpointError(f"{p}: cannot read the weights: {exc}") from None
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    wrong = [
+        f"{k} {tuple(state[k].shape)} (the config needs {tuple(v.shape)})"
+        for k, v in expected.items()
+        if k in state and state[k].shape != v.shape
+    ]
+    if missing or unexpected or wrong:
         raise CheckpointError(
-            f"{path}: weights do not match the config (missing {missing[:5]}, unexpected "
-            f"{unexpected[:5]})"
+            f"{p}: the weights do not match the config stored with them (missing "
+            f"{missing[:5]}, unexpected {unexpected[:5]}, other shapes {wrong[:5]})"
         )
+    model.load_state_dict(state)
     return model.to(device).eval(), meta
 
 
@@ -99,8 +137,22 @@ def save_state(path: str | Path, state: dict[str, Any]) -> None:
 
 
 def load_state(path: str | Path) -> dict[str, Any]:
-    """Load a training state with ``weights_only=True``."""
+    """Load a training state with ``weights_only=True`` (no pickled code runs).
+
+    Raises:
+        CheckpointError: unreadable, holding objects other than tensors and plain
+            containers (a pickle of arbitrary classes is refused, not run), or a
+            config this version cannot build (the message names the file and fields).
+    """
     try:
-        return torch.load(Path(path), map_location="cpu", weights_only=True)
+        state = torch.load(Path(path), map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - re-raised with the path
-        raise CheckpointError(f"cannot read training state {path}: {exc}") from exc
+        first = str(exc).strip().splitlines()
+        raise CheckpointError(
+            f"cannot read training state {path}: {first[0] if first else type(exc).__name__}"
+            " (only tensors and plain containers are loaded)"
+        ) from exc
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{path}: a training state is a dict, got {type(state).__name__}")
+    _config_from(state.get("config"), Path(path), "config")
+    return state

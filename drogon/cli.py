@@ -45,17 +45,35 @@ def _threads(n: int | None) -> None:
 @click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda.")
 @click.option("--threads", type=int, default=None, help="torch CPU threads (default: torch's).")
 @click.option("--progress/--no-progress", default=True, show_default=True)
-def train_cmd(data, size, variant, overrides, out, device, threads, progress):
+@click.option(
+    "--scene",
+    default=None,
+    help="ETH/UCY only (required there): the left-out scene of the fold to train "
+    "(eth, hotel, univ, zara1, zara2).",
+)
+def train_cmd(data, size, variant, overrides, out, device, threads, progress, scene):
     """Train DROGON (resumes from OUT/state.pt after an interruption).
 
     Under torchrun it trains with DistributedDataParallel, one process per GPU
     (or CPU process with gloo).
+
+    With ``--data ethucy:PATH --scene NAME`` it trains the leave-one-out fold of
+    NAME: the train split of the other four scenes, validated on their val split.
+    tau, delta, dt_s and the BEV grid are read from the samples (a ``--set`` that
+    contradicts them is an error), the fold settings of
+    ``drogon.data.protocol.ETHUCY_FOLD_OVERRIDES`` are laid on ``--config``, and
+    the model needs the samples' 25 grid goals (``--variant drogon-e``).
     """
     from drogon.config import make_config, parse_overrides
     from drogon.samples import load_samples
     from drogon.train import TrainError, train
 
     _threads(threads)
+    if data.startswith("ethucy:"):
+        _train_ethucy(data.split(":", 1)[1], scene, size, variant, overrides, out, device, progress)
+        return
+    if scene is not None:
+        raise click.UsageError("--scene is for --data ethucy:PATH only")
     try:
         cfg = make_config(size, variant, parse_overrides(list(overrides)))
         samples = load_samples(data)
@@ -78,13 +96,49 @@ def train_cmd(data, size, variant, overrides, out, device, threads, progress):
         click.echo(json.dumps({k: summary[k] for k in ("step", "model", "validation")}, indent=1))
 
 
+def _train_ethucy(path, scene, size, variant, overrides, out, device, progress) -> None:
+    """One ETH/UCY leave-one-out fold (see ``train_cmd``)."""
+    from drogon.config import parse_overrides
+    from drogon.data.ethucy import ETHUCY_SCENES
+    from drogon.data.protocol import fold_config, fold_data_spec, load_fold
+    from drogon.train import TrainError, train
+
+    if scene is None:
+        raise click.UsageError(
+            f"ETH/UCY training needs --scene NAME, the left-out scene: one of {list(ETHUCY_SCENES)}"
+        )
+    if scene not in ETHUCY_SCENES:
+        raise click.UsageError(f"unknown ETH/UCY scene {scene!r}; known: {list(ETHUCY_SCENES)}")
+    try:
+        fold = load_fold(path, scene)
+        cfg = fold_config(size, variant, parse_overrides(list(overrides)), fold[0])
+    except (ValueError, FileNotFoundError) as exc:
+        raise click.UsageError(str(exc)) from exc
+    log.info("ETH/UCY fold %s: %d train / %d val windows", scene, *map(len, fold.splits.values()))
+    command = "drogon-sim " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    try:
+        summary = train(
+            cfg,
+            fold,
+            out,
+            device=device,
+            data_spec=fold_data_spec(path, scene),
+            command=command,
+            progress=progress,
+            splits=fold.splits,
+        )
+    except (TrainError, ValueError, FileNotFoundError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo(json.dumps({k: summary[k] for k in ("step", "model", "validation")}, indent=1))
+
+
 @click.command("evaluate")
 @click.option(
     "--ckpt",
     "ckpts",
     multiple=True,
-    type=click.Path(exists=True),
-    help="Checkpoint or run folder (repeatable).",
+    help="Checkpoint or run folder (repeatable). ETH/UCY: SCENE=CKPT per fold, a folder "
+    "of <scene>/ run folders, or a checkpoint that records its fold.",
 )
 @click.option(
     "--predictor",
@@ -131,7 +185,15 @@ def train_cmd(data, size, variant, overrides, out, device, threads, progress):
     "--scene",
     "scenes",
     multiple=True,
-    help="ETH/UCY only: leave-one-out scene(s) (eth, hotel, univ, zara1, zara2; default all).",
+    help="ETH/UCY only: leave-one-out scene(s) (eth, hotel, univ, zara1, zara2; default: "
+    "all, or those the checkpoints cover).",
+)
+@click.option(
+    "--sampling",
+    default="prob",
+    show_default=True,
+    type=click.Choice(["prob", "best"]),
+    help="ETH/UCY only: DROGON-Prob-K (intentions in proportion) or DROGON-Best-K.",
 )
 def evaluate_cmd(
     ckpts,
@@ -149,14 +211,33 @@ def evaluate_cmd(
     agent_filter,
     threads,
     scenes,
+    sampling,
 ):
     """Print the single-modal and multi-modal (best-of-K) ADE/FDE tables at 1-4 s.
 
     With ``--data ethucy:PATH`` it runs the ETH/UCY protocol instead (obs 8, pred 12,
-    leave-one-out, best-of-K minADE/minFDE per pedestrian, a row per scene).
+    leave-one-out, best-of-K minADE/minFDE per pedestrian, a row per scene and the
+    average), each left-out scene with its own fold's checkpoint: ``--ckpt
+    eth=RUN_ETH --ckpt hotel=RUN_HOTEL ...``, or ``--ckpt RUNS`` for a folder of
+    ``RUNS/<scene>/model.safetensors`` (what ``bench/ethucy_folds.sh`` writes), or
+    one run trained by ``train --data ethucy:PATH --scene NAME`` (it records NAME).
+    A checkpoint is refused for a scene that was in its training data. Const-Vel is
+    beside it unless ``--no-baseline``.
     """
     if data.startswith("ethucy:"):
-        _evaluate_ethucy(data.split(":", 1)[1], ckpts, predictors, scenes, k, json_path, seed)
+        _threads(threads)
+        _evaluate_ethucy(
+            data.split(":", 1)[1],
+            ckpts,
+            predictors,
+            baseline,
+            scenes,
+            k,
+            json_path,
+            seed,
+            sampling,
+            device,
+        )
         return
     from drogon.checkpoint import CheckpointError, read_metadata
     from drogon.evaluate import checkpoint_methods, const_vel_method, evaluate, markdown_tables
@@ -221,38 +302,90 @@ def evaluate_cmd(
         click.echo(f"wrote {p}")
 
 
-def _evaluate_ethucy(path, ckpts, predictors, scenes, k, json_path, seed) -> None:
-    """ETH/UCY leave-one-out table for Const-Vel and/or DROGON-E checkpoints (one per fold)."""
+def _evaluate_ethucy(
+    path, ckpts, predictors, baseline, scenes, k, json_path, seed, sampling, device
+) -> None:
+    """ETH/UCY leave-one-out table: Const-Vel and/or DROGON-E with one checkpoint per fold."""
+    from drogon.checkpoint import CheckpointError, read_metadata
+    from drogon.config import VARIANT_TITLES
     from drogon.data.ethucy import ETHUCY_SCENES
     from drogon.data.protocol import (
         const_vel_predict,
         evaluate_ethucy,
+        fold_checkpoints,
         format_table,
         results_as_dicts,
         trajectory_only,
     )
 
-    scenes = tuple(scenes) or tuple(ETHUCY_SCENES)
     unknown = sorted(set(scenes) - set(ETHUCY_SCENES))
     if unknown:
         raise click.UsageError(f"unknown ETH/UCY scene(s) {unknown}; known: {list(ETHUCY_SCENES)}")
+    try:
+        folds = fold_checkpoints(ckpts, scenes)
+        cfgs = {sc: read_metadata(p)[0] for sc, p in folds.items()}
+    except (CheckpointError, FileNotFoundError, ValueError) as exc:
+        raise click.UsageError(str(exc)) from exc
+    if scenes:
+        missing = [sc for sc in scenes if ckpts and sc not in folds]
+        if missing:
+            raise click.UsageError(
+                f"no checkpoint for scene(s) {missing}; the --ckpt entries cover "
+                f"{sorted(folds) or 'none'} (give SCENE=CKPT)"
+            )
+    else:
+        scenes = tuple(sc for sc in ETHUCY_SCENES if sc in folds) if folds else ETHUCY_SCENES
+    scenes = tuple(scenes)
+    titles = sorted({VARIANT_TITLES.get(c.variant, c.variant) for c in cfgs.values()})
+    name = f"{'/'.join(titles)} {sampling.title()}-{k}" if titles else ""
     columns = {}
     try:
-        if predictors or not ckpts:
+        if folds:
+            columns[name] = evaluate_ethucy(
+                path,
+                _fold_predict(folds, sampling, seed, device, path, k),
+                scenes,
+                k=k,
+                per_scene=True,
+            )
+        if predictors or baseline or not folds:
             columns["Const-Vel"] = evaluate_ethucy(
                 path, const_vel_predict, scenes, trajectory_only(), k=k, progress=False
-            )
-        for ckpt in ckpts:
-            from drogon.predictor import DrogonPredictor
-
-            pred = DrogonPredictor.from_checkpoint(ckpt, mode="prob", seed=seed)
-            columns[Path(ckpt).stem] = evaluate_ethucy(
-                path, lambda s, p=pred: p.predict(s, k).trajectories_m, scenes, k=k, progress=False
             )
     except (FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
     click.echo(format_table(columns))
     if json_path:
-        Path(json_path).write_text(
-            json.dumps({name: results_as_dicts(rows) for name, rows in columns.items()}, indent=1)
+        result = {
+            "protocol": "ETH/UCY leave-one-out, obs 8 / pred 12 (0.4 s), best-of-K per pedestrian",
+            "k": k,
+            "sampling": sampling if folds else None,
+            "seed": seed,
+            "checkpoints": {sc: str(p) for sc, p in folds.items()},
+            "columns": {n: results_as_dicts(rows) for n, rows in columns.items()},
+        }
+        p = Path(json_path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_text(json.dumps(result, indent=1))
+        os.replace(tmp, p)
+        click.echo(f"wrote {p}")
+
+
+def _fold_predict(folds, sampling, seed, device, path, k):
+    """``scene -> predict`` loading that fold's checkpoint, checked against the test samples."""
+    from drogon.data.ethucy import load_ethucy
+    from drogon.data.protocol import check_config_for_sample
+    from drogon.predictor import DrogonPredictor
+
+    def for_scene(scene):
+        pred = DrogonPredictor.from_checkpoint(
+            folds[scene], mode=sampling, device=device, seed=seed
         )
+        test = load_ethucy(path, scene, "test")
+        if len(test):
+            check_config_for_sample(pred.cfg, test[0], f"checkpoint {folds[scene]}")
+        log.info("%s: %s", scene, folds[scene])
+        return lambda s: pred.predict(s, k).trajectories_m
+
+    return for_scene

@@ -26,6 +26,14 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
+LR_SCHEDULES = ("cosine", "step", "constant")
+"""Learning-rate schedules after the linear warm-up (``DrogonConfig.lr_schedule``)."""
+
+NAME_LIST_FIELDS = frozenset(
+    {"include_scenarios", "exclude_scenarios", "include_controls", "exclude_controls", "freeze"}
+)
+"""Tuple-of-name fields; ``--set KEY=a,b`` gives ``("a", "b")``."""
+
 # variant name -> field overrides (DROGON-E also sets num_goals = node_grid**2 = 25)
 VARIANTS: dict[str, dict[str, Any]] = {
     "drogon": {},
@@ -140,6 +148,22 @@ class DrogonConfig:
             step of it on a 2-core CPU.
         split_seed: seed of the by-scenario train/val/test split.
         split_fractions: (train, val, test) fractions of scenarios.
+        include_scenarios: train only on samples of these scenario names (empty: all);
+            applied before the split (:mod:`drogon.selection`).
+        exclude_scenarios: leave these scenario names out of the run.
+        include_controls: keep only scenarios whose junction control kind is one of
+            these (``traffic_light``, ``priority``, ``all_way_stop``,
+            ``right_before_left``; read from a generate folder's scenario specs).
+        exclude_controls: leave out scenarios with these junction control kinds, e.g.
+            to hold a scenario family out of pretraining.
+        freeze: stages whose parameters are not trained (:data:`drogon.stages.STAGES`:
+            ``stems``, ``relational``, ``past``, ``intention``, ``cvae``,
+            ``decoder``); they are kept out of the optimiser and in eval mode.
+        lr_schedule: after the warm-up: ``cosine`` (to ``lr_min_ratio``), ``step``
+            (times ``lr_step_gamma`` every ``lr_step_every`` steps) or ``constant``.
+        lr_step_every: steps between decays of the ``step`` schedule (0: a third of
+            the steps after the warm-up).
+        lr_step_gamma: factor of each ``step`` decay.
         seed: seed of initialisation, data order and sampling.
     """
 
@@ -211,6 +235,15 @@ class DrogonConfig:
     cache_samples: bool = True
     split_seed: int = 0
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    # data selection and finetuning
+    include_scenarios: tuple[str, ...] = ()
+    exclude_scenarios: tuple[str, ...] = ()
+    include_controls: tuple[str, ...] = ()
+    exclude_controls: tuple[str, ...] = ()
+    freeze: tuple[str, ...] = ()
+    lr_schedule: str = "cosine"
+    lr_step_every: int = 0
+    lr_step_gamma: float = 0.1
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -244,6 +277,21 @@ class DrogonConfig:
                 f"goal_grid needs num_goals = node_grid**2 = {self.node_grid**2}, "
                 f"got {self.num_goals}"
             )
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(
+                f"unknown lr_schedule {self.lr_schedule!r}; known: {list(LR_SCHEDULES)}"
+            )
+        if self.lr_step_every < 0 or not 0 < self.lr_step_gamma <= 1:
+            raise ValueError(
+                f"lr_step_every must be >= 0 and 0 < lr_step_gamma <= 1, got "
+                f"{self.lr_step_every} and {self.lr_step_gamma}"
+            )
+        for name in NAME_LIST_FIELDS:
+            if not isinstance(getattr(self, name), tuple):
+                raise ValueError(f"{name} must be a tuple of names, got {getattr(self, name)!r}")
+            bad = [v for v in getattr(self, name) if not isinstance(v, str) or not v]
+            if bad:
+                raise ValueError(f"{name} must hold non-empty names, got {bad}")
         if self.goal_anchor not in ("scene", "agent"):
             raise ValueError(f"goal_anchor must be 'scene' or 'agent', got {self.goal_anchor!r}")
         if len(self.split_fractions) != 3 or abs(sum(self.split_fractions) - 1.0) > 1e-6:
@@ -295,6 +343,8 @@ class DrogonConfig:
         kwargs = {}
         for key, value in data.items():
             default = fields[key].default
+            if key in NAME_LIST_FIELDS and isinstance(value, str):  # "a,b" from --set
+                value = [v.strip() for v in value.split(",") if v.strip()]
             kwargs[key] = tuple(value) if isinstance(default, tuple) else value
         return cls(**kwargs)
 

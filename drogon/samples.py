@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -40,6 +41,10 @@ _ARRAYS = (
 )
 
 
+class SampleFileError(ValueError):
+    """A sample file is damaged or not a SceneSample ``.npz`` (the message names it)."""
+
+
 def save_sample_npz(path: str | Path, sample: SceneSample) -> None:
     """Write one sample to ``path`` (``.npz``, compressed) atomically."""
     path = Path(path)
@@ -50,14 +55,34 @@ def save_sample_npz(path: str | Path, sample: SceneSample) -> None:
 
 
 def read_sample_npz(path: str | Path) -> SceneSample:
-    """Read a sample written by :func:`save_sample_npz`."""
-    with np.load(path, allow_pickle=False) as z:
-        missing = [n for n in (*_ARRAYS, "meta") if n not in z.files]
-        if missing:
-            raise ValueError(f"{path} is not a SceneSample .npz: missing {missing}")
-        arrays = {n: z[n] for n in _ARRAYS}
-        meta = json.loads(str(z["meta"]))
-    return SceneSample(meta=meta, **arrays)
+    """Read a sample written by :func:`save_sample_npz`.
+
+    Nothing is unpickled (``allow_pickle=False``): an ``.npz`` holding object
+    arrays is refused.
+
+    Raises:
+        SampleFileError: damaged, truncated, pickle-bearing, or missing arrays.
+    """
+    try:
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise SampleFileError(f"{path} is a bare .npy array, not a SceneSample .npz")
+        with z:
+            missing = [n for n in (*_ARRAYS, "meta") if n not in z.files]
+            if missing:
+                raise SampleFileError(f"{path} is not a SceneSample .npz: missing {missing}")
+            arrays = {n: z[n] for n in _ARRAYS}
+            meta = json.loads(str(z["meta"]))
+    except SampleFileError:
+        raise
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+        raise SampleFileError(f"{path} cannot be read as a SceneSample .npz: {exc}") from None
+    if not isinstance(meta, dict):
+        raise SampleFileError(f"{path}: meta must be a JSON object, got {type(meta).__name__}")
+    try:
+        return SceneSample(meta=meta, **arrays)
+    except (ValueError, TypeError) as exc:
+        raise SampleFileError(f"{path}: not a valid SceneSample: {exc}") from None
 
 
 class NpzSceneDataset(Sequence):
@@ -71,7 +96,10 @@ class NpzSceneDataset(Sequence):
         index = self.root / "scenarios.json"
         self._scenarios: list[str] | None = None
         if index.is_file():
-            names = json.loads(index.read_text())
+            try:
+                names = json.loads(index.read_text())
+            except (OSError, ValueError) as exc:
+                raise SampleFileError(f"{index} is unreadable: {exc}") from None
             if isinstance(names, dict):
                 self._scenarios = [str(names.get(p.name, "")) for p in self.files]
 

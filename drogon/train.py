@@ -39,7 +39,9 @@ from drogon.checkpoint import STATE_FILE, load_state, save_model, save_state
 from drogon.config import DrogonConfig
 from drogon.model import Drogon, num_parameters
 from drogon.samples import CachedSamples, scenario_of
+from drogon.selection import select_samples
 from drogon.splits import SubsetSequence, split_indices
+from drogon.stages import freeze_stages, train_mode, trainable_parameters
 
 log = logging.getLogger(__name__)
 
@@ -143,10 +145,20 @@ class EpochBatchSampler:
 
 
 def lr_factor(step: int, cfg: DrogonConfig) -> float:
-    """Linear warm-up over ``warmup_steps``, then cosine from 1 to ``lr_min_ratio``."""
+    """Linear warm-up over ``warmup_steps``, then ``cfg.lr_schedule``.
+
+    ``cosine``: from 1 to ``lr_min_ratio`` at ``max_steps``; ``step``: times
+    ``lr_step_gamma`` every ``lr_step_every`` steps (0: a third of the rest);
+    ``constant``: 1.
+    """
     if step < cfg.warmup_steps:
         return (step + 1) / cfg.warmup_steps
     span = max(cfg.max_steps - cfg.warmup_steps, 1)
+    if cfg.lr_schedule == "constant":
+        return 1.0
+    if cfg.lr_schedule == "step":
+        every = cfg.lr_step_every or max(span // 3, 1)
+        return cfg.lr_step_gamma ** ((step - cfg.warmup_steps) // every)
     prog = min((step - cfg.warmup_steps) / span, 1.0)
     return cfg.lr_min_ratio + (1 - cfg.lr_min_ratio) * 0.5 * (1 + math.cos(math.pi * prog))
 
@@ -226,6 +238,7 @@ def train(
     stop_after_steps: int | None = None,
     time_limit_s: float | None = None,
     init_from: str | Path | None = None,
+    splits: dict[str, Sequence[int]] | None = None,
 ) -> dict[str, Any]:
     """Train (or resume) a DROGON model.
 
@@ -242,6 +255,8 @@ def train(
         time_limit_s: end this session after that many seconds (same).
         init_from: start a new run from these weights (a model checkpoint with the
             same architecture), e.g. to finetune; ignored when resuming.
+        splits: explicit ``{"train": [...], "val": [...]}`` indices into ``samples``
+            (a dataset's own split, e.g. an ETH/UCY fold) instead of the split by scenario.
 
     Returns:
         Summary: final step, last losses, validation metrics, output paths.
@@ -256,7 +271,10 @@ def train(
     if info.is_main:
         out.mkdir(parents=True, exist_ok=True)
 
-    splits = split_indices(samples, cfg.split_seed, cfg.split_fractions)
+    if splits is None:
+        samples = select_samples(samples, cfg)
+        splits = split_indices(samples, cfg.split_seed, cfg.split_fractions)
+    splits = {k: list(splits.get(k, ())) for k in ("train", "val", "test")}
     if not splits["train"]:
         raise TrainError(
             f"the train split is empty ({len(samples)} samples): the by-scenario split "
@@ -270,7 +288,11 @@ def train(
 
     torch.manual_seed(cfg.seed)
     model = Drogon(cfg).to(dev)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    frozen = freeze_stages(model, cfg.freeze)
+    params = trainable_parameters(model)
+    if not params:
+        raise TrainError(f"freeze={list(cfg.freeze)} leaves no parameter to train")
+    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, cfg))
     step = 0
     state_path = out / STATE_FILE
@@ -340,6 +362,8 @@ def train(
         "num_val_samples": len(val_set),
         "world_size": info.world,
         "parameters": num_parameters(model),
+        "trainable_parameters": sum(p.numel() for p in params),
+        "frozen": list(cfg.freeze),
     }
     if info.is_main:
         from torch.utils.tensorboard import SummaryWriter
@@ -399,7 +423,7 @@ def train(
     t_last, seen = time.perf_counter(), 0
     t_start, start_step = t_last, step
     stopped_early = False
-    model.train()
+    train_mode(model, frozen)
     try:
         for batch in loader:
             batch = batch.to(dev)
@@ -427,6 +451,7 @@ def train(
             if val_loader is not None and cfg.eval_every and step % cfg.eval_every == 0:
                 if info.is_main:
                     val_result = validate(model, val_loader, dev, cfg.val_batches)
+                    train_mode(model, frozen)
                     for k, v in val_result.items():
                         writer.add_scalar(k, v, step)  # type: ignore[union-attr]
                     log.info("step %d validation %s", step, val_result)

@@ -69,12 +69,42 @@ _PER_AGENT = (
 _COMPRESSION = {"compression": "gzip", "compression_opts": 4, "shuffle": True, "fletcher32": True}
 
 
-class CorruptShardError(RuntimeError):
-    """A shard failed its checksum or could not be read."""
-
-
 class DatasetError(ValueError):
     """A folder is not a dataset, or its metadata is unusable."""
+
+
+class CorruptShardError(DatasetError, RuntimeError):
+    """A shard failed its checksum or could not be read (the message names the file)."""
+
+
+def check_name(name: object, what: str, source: str | Path) -> str:
+    """A name read from metadata that becomes a path component: one plain component only.
+
+    Dataset metadata (``dataset.json``, shard sidecars, ``scenario.json``) is data
+    and may come from elsewhere; a name like ``../../etc`` or ``/tmp/x`` must not
+    make a reader or writer leave the dataset's folder.
+
+    Raises:
+        DatasetError: not a string, empty, ``.``/``..``, absolute, or holding a
+            path separator or NUL; the message names ``source``.
+    """
+    ok = (
+        isinstance(name, str)
+        and name not in ("", ".", "..")
+        and not any(c in name for c in ("/", "\\", "\0"))
+        and not Path(name).is_absolute()
+    )
+    if not ok:
+        raise DatasetError(
+            f"{source}: {what} {name!r} is not a plain name (it must be one path component: "
+            "no '/', '\\', '..' or absolute path)"
+        )
+    return name  # type: ignore[return-value]
+
+
+_H5_ERRORS = (OSError, KeyError, ValueError, RuntimeError, TypeError)
+"""What h5py raises on a damaged file: OSError (checksums, truncation), KeyError
+(a missing object), ValueError/RuntimeError/TypeError (damaged metadata)."""
 
 
 def shard_name(episode: int) -> str:
@@ -92,11 +122,15 @@ def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
 def atomic_write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temp file, fsync and rename."""
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # a full disk must not leave a partial file behind
+        raise
 
 
 @dataclass(frozen=True)
@@ -127,6 +161,29 @@ def write_shard(
     """Write one episode shard atomically, then its sidecar. Returns the sidecar dict."""
     path_h5 = Path(path_h5)
     tmp = path_h5.with_name(path_h5.name + ".tmp")
+    try:
+        chash = _write_h5(tmp, tracks, samples, attrs)
+        os.replace(tmp, path_h5)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # e.g. ENOSPC half-way: no partial shard stays behind
+        raise
+    side = {
+        "schema_version": SCHEMA_VERSION,
+        "file": path_h5.name,
+        "sha256": sha256_file(path_h5),
+        "content_hash": chash,
+        "num_samples": len(samples),
+        "num_agent_samples": int(sum(x.sample.num_agents for x in samples)),
+        "num_frames": tracks.num_frames,
+        "num_agents": tracks.num_agents,
+        **attrs,
+    }
+    atomic_write_text(path_h5.with_suffix(".json"), json.dumps(side, indent=1, sort_keys=True))
+    return side
+
+
+def _write_h5(tmp: Path, tracks: Tracks, samples: Sequence[StoredSample], attrs: dict) -> str:
+    """Write the shard's HDF5 to ``tmp``, fsync it and return its content hash."""
     with h5py.File(tmp, "w", libver="earliest", track_order=False) as f:
         f.attrs["schema_version"] = SCHEMA_VERSION
         f.attrs["meta"] = json.dumps(attrs, sort_keys=True)
@@ -160,21 +217,7 @@ def write_shard(
         f.flush()
     with open(tmp, "rb+") as fh:
         os.fsync(fh.fileno())
-    chash = content_hash(tmp)
-    os.replace(tmp, path_h5)
-    side = {
-        "schema_version": SCHEMA_VERSION,
-        "file": path_h5.name,
-        "sha256": sha256_file(path_h5),
-        "content_hash": chash,
-        "num_samples": len(samples),
-        "num_agent_samples": int(sum(x.sample.num_agents for x in samples)),
-        "num_frames": tracks.num_frames,
-        "num_agents": tracks.num_agents,
-        **attrs,
-    }
-    atomic_write_text(path_h5.with_suffix(".json"), json.dumps(side, indent=1, sort_keys=True))
-    return side
+    return content_hash(tmp)
 
 
 def content_hash(path_h5: Path) -> str:
@@ -208,8 +251,10 @@ def check_shard(path_h5: Path) -> tuple[dict | None, str]:
         return None, "no sidecar (interrupted write)"
     try:
         side = json.loads(side_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:
         return None, f"unreadable sidecar: {exc}"
+    if not isinstance(side, dict):
+        return None, f"unreadable sidecar: a JSON {type(side).__name__}, expected an object"
     if side.get("schema_version") != SCHEMA_VERSION:
         return None, f"schema_version {side.get('schema_version')} != {SCHEMA_VERSION}"
     digest = sha256_file(path_h5)
@@ -237,15 +282,36 @@ class ShardReader:
                 raise CorruptShardError(f"shard {self.path} is not usable: {why}")
             self.meta = side
         else:
-            self.meta = json.loads(self.path.with_suffix(".json").read_text())
+            side_path = self.path.with_suffix(".json")
+            try:
+                self.meta = json.loads(side_path.read_text())
+            except (OSError, ValueError) as exc:
+                raise CorruptShardError(f"shard {self.path}: unreadable sidecar: {exc}") from None
+            if not isinstance(self.meta, dict):
+                raise CorruptShardError(f"shard {self.path}: sidecar {side_path} is not an object")
+        if self.meta.get("scenario") is not None:
+            check_name(self.meta["scenario"], "scenario", self.path.with_suffix(".json"))
+        n = self.meta.get("num_samples")
+        if not isinstance(n, int) or isinstance(n, bool) or n < 0:
+            raise CorruptShardError(f"shard {self.path}: sidecar num_samples {n!r} is not a count")
         self._f: h5py.File | None = None
         self._offset: np.ndarray | None = None
 
     def _file(self) -> h5py.File:
         if self._f is None:
-            self._f = h5py.File(self.path, "r")
-            s = self._f["samples"]
-            self._offset = s["agent_offset"][()] if "agent_offset" in s else np.zeros(1, np.int64)
+            try:
+                f = h5py.File(self.path, "r")
+                s = f["samples"]
+                off = s["agent_offset"][()] if "agent_offset" in s else np.zeros(1, np.int64)
+            except _H5_ERRORS as exc:
+                raise CorruptShardError(f"shard {self.path} cannot be read: {exc}") from exc
+            if len(self) and off.shape != (len(self) + 1,):
+                f.close()
+                raise CorruptShardError(
+                    f"shard {self.path}: agent_offset has shape {off.shape}, its sidecar says "
+                    f"{len(self)} samples"
+                )
+            self._f, self._offset = f, off
         return self._f
 
     def __len__(self) -> int:
@@ -263,15 +329,17 @@ class ShardReader:
             sm = s["static_map"][i].astype(np.float32) / 255.0
             nd = s["nondrivable"][i].astype(np.float32)
             wfl = s["world_from_local"][i]
-        except OSError as exc:  # h5py raises OSError on Fletcher-32 failures
+            ego_row, start = int(s["ego_row"][i]), int(s["start"][i])
+            agent_rows = s["agent_row"][a:b].tolist()
+        except _H5_ERRORS as exc:  # OSError on Fletcher-32 failures, others on damaged metadata
             raise CorruptShardError(f"shard {self.path}, sample {i}: {exc}") from exc
         meta = {
             "scenario": self.meta.get("scenario"),
             "episode": self.meta.get("episode"),
             "sample": i,
-            "ego_row": int(s["ego_row"][i]),
-            "start": int(s["start"][i]),
-            "agent_rows": s["agent_row"][a:b].tolist(),
+            "ego_row": ego_row,
+            "start": start,
+            "agent_rows": agent_rows,
         }
         return SceneSample(
             bev=bev,
@@ -296,26 +364,54 @@ def load_dataset_json(root: Path) -> dict:
             f"{root} is not a drogon-sim dataset: no {DATASET_JSON} (create one with "
             "`drogon-sim generate`)"
         )
-    meta = json.loads(path.read_text())
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"{path} is unreadable: {exc}") from None
+    if not isinstance(meta, dict):
+        raise DatasetError(f"{path}: a JSON {type(meta).__name__}, expected an object")
     if meta.get("schema_version") != SCHEMA_VERSION:
         raise DatasetError(
             f"{path}: schema_version {meta.get('schema_version')!r}, this version reads "
             f"{SCHEMA_VERSION}"
         )
+    episodes = meta.get("episodes")
+    if not isinstance(episodes, list):
+        raise DatasetError(f"{path}: 'episodes' must be a list, got {type(episodes).__name__}")
+    for k, ep in enumerate(episodes):
+        e = ep.get("episode") if isinstance(ep, dict) else None
+        if not isinstance(e, int) or isinstance(e, bool) or e < 0:
+            raise DatasetError(
+                f"{path}: episodes[{k}] must be an object with a non-negative integer "
+                f"'episode', got {ep!r}"
+            )
+        check_name(ep.get("scenario"), f"episodes[{k}].scenario", path)
+    for k, name in enumerate(meta.get("scenarios", [])):
+        check_name(name, f"scenarios[{k}]", path)
     return meta
 
 
 class SyntheticDataset(Sequence):
     """All samples of a generated dataset, random access by global index.
 
+    A shard that fails its check (missing, interrupted, corrupt) is left out with
+    a warning naming it, or, with ``strict=True`` or when no shard is usable,
+    raises :class:`CorruptShardError` naming every such file. A shard damaged
+    after the check raises :class:`CorruptShardError` (file and sample) when read.
+
     Args:
         root: dataset folder written by ``drogon-sim generate``.
         scenarios: keep only samples of these scenario names (e.g. a split).
         verify: check each shard's sha256 before first use.
+        strict: raise instead of leaving unusable shards out.
     """
 
     def __init__(
-        self, root: str | Path, scenarios: set[str] | None = None, verify: bool = True
+        self,
+        root: str | Path,
+        scenarios: set[str] | None = None,
+        verify: bool = True,
+        strict: bool = False,
     ) -> None:
         self.root = Path(root)
         self.meta = load_dataset_json(self.root)
@@ -330,8 +426,24 @@ class SyntheticDataset(Sequence):
                 missing.append(f"{p.name} ({why})")
                 continue
             r = ShardReader(p, verify=False)
+            if (
+                r.meta.get("scenario", ep["scenario"]) != ep["scenario"]
+                or r.meta.get("episode", ep["episode"]) != ep["episode"]
+            ):
+                raise CorruptShardError(
+                    f"shard {p}: its sidecar says scenario {r.meta.get('scenario')!r} episode "
+                    f"{r.meta.get('episode')!r}, {DATASET_JSON} says {ep['scenario']!r} "
+                    f"episode {ep['episode']}"
+                )
             if len(r):
                 self.readers.append(r)
+        if missing and (strict or not self.readers):
+            raise CorruptShardError(
+                f"{len(missing)} shard(s) of {self.root} are not usable"
+                + ("" if strict else " and no other shard is")
+                + f": {', '.join(missing[:10])}; rerun the same `drogon-sim generate` command "
+                "to regenerate them"
+            )
         if missing:
             log.warning(
                 "%d shard(s) of %s are not usable and were left out: %s (rerun the same "

@@ -4,6 +4,11 @@
 function of (scenario folder, episode index, dataset seed, config), so the same
 command gives the same content hash, whichever backend or worker count ran it,
 and an interrupted run resumes with the same command.
+
+Failures keep what was written (see :mod:`sim.workers`): a failed episode is
+reported by index, scenario and seed after the others ran, a dead worker's
+episode is retried alone, a full disk stops the run at once; no partial shard
+is ever left to pass for a valid one, and the same command resumes.
 """
 
 from __future__ import annotations
@@ -13,12 +18,10 @@ import dataclasses
 import hashlib
 import json
 import logging
-import multiprocessing as mp
 import os
 import shutil
 import tempfile
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,12 +39,21 @@ from sim.dataset import (
     DatasetError,
     StoredSample,
     atomic_write_text,
+    check_name,
     check_shard,
     shard_name,
     write_shard,
 )
 from sim.recorder import RecordConfig, record_episode
 from sim.windows import WindowConfig, ego_windows
+from sim.workers import (
+    PID_SUFFIX,
+    DiskFullError,
+    GenerateError,
+    episode_failed,
+    is_disk_full,
+    run_pool,
+)
 
 log = logging.getLogger(__name__)
 
@@ -151,11 +163,17 @@ def resolve_scenarios(spec: str, out_root: Path, seed: int) -> list[ScenarioFile
                 f"{path} is not a scenario folder (no {MANIFEST} in it or its sub-folders)"
             )
         for d in dirs:
-            src = ScenarioFiles.load(d)
+            try:
+                src = ScenarioFiles.load(d)
+            except ValueError as exc:
+                raise DatasetError(str(exc)) from None
+            check_name(src.name, "scenario name", d / MANIFEST)
+            check_sumocfg_paths(src.sumocfg, src.root)
             dst = out_root / src.name
             if not (dst / MANIFEST).is_file():
-                shutil.copytree(d, dst, dirs_exist_ok=True)
+                shutil.copytree(d, dst, dirs_exist_ok=True, symlinks=True)
             found.append(ScenarioFiles.load(dst))
+            check_sumocfg_paths(found[-1].sumocfg, found[-1].root)
         return found
     if spec.startswith("random:"):
         from scenarios.sampler import sample_specs
@@ -181,6 +199,53 @@ def resolve_scenarios(spec: str, out_root: Path, seed: int) -> list[ScenarioFile
             build(s, dst)
         found.append(ScenarioFiles.load(dst))
     return found
+
+
+# SUMO options whose values are file names SUMO reads or writes (the rest are numbers/flags).
+_FILE_OPTION_SUFFIXES = ("-file", "-files", "-output", "-prefix", "-log", "-input")
+_FILE_OPTION_NAMES = {"log", "message-log", "error-log", "output-prefix"}
+
+
+def check_sumocfg_paths(sumocfg: Path, root: Path) -> None:
+    """Refuse a ``.sumocfg`` that makes SUMO read or write a file outside ``root``.
+
+    A scenario folder handed to ``generate`` (or copied inside a dataset) is data:
+    its config may only name files inside the folder (relative paths, no ``..``
+    out of it, no absolute paths). Checked: every option of the ``<input>`` and
+    ``<output>`` sections and every option named like a file (``*-file(s)``,
+    ``*-output``, ``*-prefix``, ``*-log``).
+
+    Raises:
+        DatasetError: the config is not XML, or names a path outside ``root``.
+    """
+    import xml.etree.ElementTree as ET
+
+    root = Path(root).resolve()
+    try:
+        tree = ET.parse(sumocfg)
+    except (ET.ParseError, OSError) as exc:
+        raise DatasetError(f"{sumocfg}: not a readable SUMO config: {exc}") from None
+    for section in tree.getroot():
+        for opt in section:
+            tag = str(opt.tag)
+            is_file = (
+                section.tag in ("input", "output")
+                or tag in _FILE_OPTION_NAMES
+                or tag.endswith(_FILE_OPTION_SUFFIXES)
+            )
+            value = opt.attrib.get("value", "")
+            if not is_file or not value:
+                continue
+            for part in value.split(","):
+                part = part.strip()
+                if not part:
+                    continue
+                target = (root / part).resolve()
+                if Path(part).is_absolute() or (target != root and root not in target.parents):
+                    raise DatasetError(
+                        f"{sumocfg}: option <{tag}> names {part!r}, outside the scenario "
+                        f"folder {root}; a scenario may only name files inside its folder"
+                    )
 
 
 # ---------------------------------------------------------------------- one episode
@@ -219,12 +284,17 @@ def run_episode(
 
 def _worker(args: tuple[str, dict, dict, str]) -> dict:
     scen_root, task_d, cfg_d, shard = args
-    return run_episode(
-        ScenarioFiles.load(scen_root),
-        EpisodeTask(**task_d),
-        GenerateConfig.from_dict(cfg_d),
-        Path(shard),
-    )
+    claim = Path(shard).with_suffix(PID_SUFFIX)
+    claim.write_text(str(os.getpid()))  # tells the parent which episode a dead worker ran
+    try:
+        return run_episode(
+            ScenarioFiles.load(scen_root),
+            EpisodeTask(**task_d),
+            GenerateConfig.from_dict(cfg_d),
+            Path(shard),
+        )
+    finally:
+        claim.unlink(missing_ok=True)
 
 
 def _ray_worker(scen_files: dict[str, bytes], name: str, task_d: dict, cfg_d: dict) -> tuple:
@@ -273,7 +343,15 @@ def _prepare_out(out: Path, meta: dict, overwrite: bool) -> None:
     if out.is_dir() and any(out.iterdir()):
         existing = out / DATASET_JSON
         if existing.is_file():
-            old = json.loads(existing.read_text())
+            try:
+                old = json.loads(existing.read_text())
+            except (OSError, ValueError) as exc:
+                raise DatasetError(
+                    f"{existing} is unreadable ({exc}); pass --overwrite to replace the dataset, "
+                    "or choose another --out"
+                ) from None
+            if not isinstance(old, dict):
+                old = {}
             new = json.loads(json.dumps({k: meta[k] for k in ("config", "plan")}))
             same = {k: old.get(k) for k in ("config", "plan")} == new
             if same:
@@ -360,10 +438,10 @@ def generate(
     tasks = plan_episodes([f.name for f in files], episodes, seed)
     meta["scenarios"] = [f.name for f in files]
     meta["episodes"] = [dataclasses.asdict(t) for t in tasks]
-    atomic_write_text(out / DATASET_JSON, json.dumps(meta, indent=1, sort_keys=True))
+    _write_meta(out / DATASET_JSON, meta, out)
     shard_dir = out / SHARD_DIR
     shard_dir.mkdir(exist_ok=True)
-    for stale in shard_dir.glob("*.tmp"):
+    for stale in (*shard_dir.glob("*.tmp"), *shard_dir.glob("*" + PID_SUFFIX)):
         stale.unlink()
 
     todo = []
@@ -397,44 +475,35 @@ def generate(
         bar.update(1)
         bar.set_postfix(frames=frames, samples=samples, fps=f"{frames / dt:.0f}")
 
+    def _args(t: EpisodeTask) -> tuple[str, dict, dict, str]:
+        shard = str(shard_dir / (shard_name(t.episode) + ".h5"))
+        return (str(by_name[t.scenario].root), dataclasses.asdict(t), cfg_d, shard)
+
+    failures: list[tuple[int, str, int, str]] = []
     try:
         if backend == "local" and workers == 1:
             for t in todo:
-                _done(
-                    _worker(
-                        (
-                            str(by_name[t.scenario].root),
-                            dataclasses.asdict(t),
-                            cfg_d,
-                            str(shard_dir / (shard_name(t.episode) + ".h5")),
-                        )
-                    )
-                )
+                try:
+                    _done(_worker(_args(t)))
+                except Exception as exc:  # noqa: BLE001 - reported per episode below
+                    episode_failed(t, exc, failures, out, shard_dir)
         elif backend == "local":
-            ctx = mp.get_context("spawn")
-            with single_threaded_children(), ProcessPoolExecutor(
-                max_workers=workers, mp_context=ctx
-            ) as pool:
-                pending = {
-                    pool.submit(
-                        _worker,
-                        (
-                            str(by_name[t.scenario].root),
-                            dataclasses.asdict(t),
-                            cfg_d,
-                            str(shard_dir / (shard_name(t.episode) + ".h5")),
-                        ),
-                    )
-                    for t in todo
-                }
-                while pending:
-                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in finished:
-                        _done(fut.result())
+            with single_threaded_children():
+                run_pool(_worker, todo, _args, workers, _done, failures, out, shard_dir)
         else:
             _run_ray(todo, by_name, cfg_d, shard_dir, ray_address, workers, _done)
     finally:
         bar.close()
+    if failures:
+        lines = "\n".join(
+            f"  episode {e} (scenario {sc}, seed {sd}): {why}" for e, sc, sd, why in failures
+        )
+        raise GenerateError(
+            f"{len(failures)} of {len(tasks)} episodes failed; the shards of the other "
+            f"{len(tasks) - len(failures)} are written in {shard_dir} and kept. Rerun the same "
+            f"command to retry only the failed ones:\n{lines}",
+            failures,
+        )
     summary = {
         "episodes": len(tasks),
         "episodes_generated_now": len(todo),
@@ -451,8 +520,21 @@ def generate(
         totals["collisions"] += side.get("collisions", 0)
     summary.update(totals)
     summary["content_hash"] = dataset_hash(out)
-    atomic_write_text(out / INDEX_JSON, json.dumps(summary, indent=1, sort_keys=True))
+    _write_meta(out / INDEX_JSON, summary, out)
     return summary
+
+
+def _write_meta(path: Path, data: dict, out: Path) -> None:
+    try:
+        atomic_write_text(path, json.dumps(data, indent=1, sort_keys=True))
+    except OSError as exc:
+        if is_disk_full(exc):
+            raise DiskFullError(
+                f"no space left on the device of {out} while writing {path.name} ({exc}); "
+                "the shards written so far are intact: free some space and rerun the same "
+                "command"
+            ) from exc
+        raise DatasetError(f"cannot write {path}: {exc}") from exc
 
 
 def _run_ray(todo, by_name, cfg_d, shard_dir: Path, address, workers, done) -> None:
@@ -493,7 +575,10 @@ def _run_ray(todo, by_name, cfg_d, shard_dir: Path, address, workers, done) -> N
 
 
 __all__ = [
+    "DiskFullError",
     "EpisodeTask",
+    "GenerateError",
+    "check_sumocfg_paths",
     "GenerateConfig",
     "dataset_hash",
     "episode_seed",

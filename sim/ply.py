@@ -75,7 +75,7 @@ def _parse_header(f, path: Path):
         elif words[0] == "property":
             if not elements:
                 raise PlyError(f"{path}: property before any element")
-            if words[1] == "list" and len(words) == 5:
+            if len(words) == 5 and words[1] == "list":
                 elements[-1][2].append((words[4], words[2], words[3]))
             elif len(words) == 3 and words[1] in PLY_TYPES:
                 elements[-1][2].append((words[2], None, words[1]))
@@ -132,6 +132,12 @@ def read_ply(path: str | Path) -> dict[str, np.ndarray]:
             f.seek(dt.itemsize * count, os.SEEK_CUR)
         props, count = elements[k][2], elements[k][1]
         dt = np.dtype([(n, order + PLY_TYPES[t]) for n, _, t in props])
+        left = os.fstat(f.fileno()).st_size - f.tell()
+        if dt.itemsize * count > left:  # checked first: a huge count must not allocate
+            raise PlyError(
+                f"{path}: truncated: {max(left, 0)} bytes of vertex data, expected "
+                f"{dt.itemsize * count} ({count} vertices x {dt.itemsize} bytes)"
+            )
         data = f.read(dt.itemsize * count)
         if len(data) < dt.itemsize * count:
             raise PlyError(

@@ -142,7 +142,8 @@ def parse_labels_text(text: str, path: str | Path = "<labels>") -> FrameLabels:
             raise DataFormatError(path, f"box size must be > 0, got {vals[3:6]}", line_no)
         z = -1
         if row_zone:
-            if not _is_float(parts[10]) or float(parts[10]) != int(float(parts[10])):
+            zf = float(parts[10]) if _is_float(parts[10]) else float("nan")
+            if not np.isfinite(zf) or zf != int(zf):
                 raise DataFormatError(path, f"zone must be an integer, got {parts[10]!r}", line_no)
             z = int(float(parts[10]))
             if not -1 <= z <= 4:

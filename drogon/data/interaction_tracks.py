@@ -16,6 +16,7 @@ rows, a track given twice in one frame, or a missing column are a
 from __future__ import annotations
 
 import csv
+import io
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -84,7 +85,11 @@ def read_tracks_csv(path: str | Path, id_prefix: str = "") -> list[TrackRows]:
     path = Path(path)
     if not path.is_file():
         raise DataNotFoundError(f"INTERACTION track file not found: {path}")
-    with open(path, newline="", encoding="utf-8") as f:
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise DataFormatError(path, f"not UTF-8 text: {e}") from None
+    with io.StringIO(text, newline="") as f:
         reader = csv.reader(f)
         try:
             header = [h.strip().lower() for h in next(reader)]

@@ -223,6 +223,15 @@ def read_lanelet_map(path: str | Path, lat0_deg: float = 0.0, lon0_deg: float = 
             raise DataFormatError(
                 path, f"node {nid} has no numeric local_x/local_y or lat/lon"
             ) from None
+        (a, b) = local[-1] if has_local[-1] else latlon[-1]
+        if not (math.isfinite(a) and math.isfinite(b)) or (
+            not has_local[-1] and not (abs(a) <= 90.0 and abs(b) <= 180.0)
+        ):
+            raise DataFormatError(
+                path,
+                f"node {nid} has coordinates {a!r}, {b!r}: expected finite local_x/local_y, "
+                "or lat in [-90, 90] and lon in [-180, 180]",
+            )
         ids.append(nid)
     if not ids:
         raise DataFormatError(path, "no <node> elements")

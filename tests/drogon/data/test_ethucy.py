@@ -25,7 +25,7 @@ from drogon.data.protocol import (
     min_ade_fde,
     trajectory_only,
 )
-from sim.conventions import AgentClass
+from sim.conventions import AgentClass, BevGrid
 
 REAL = Path(__file__).resolve().parents[4] / "shared" / "data" / "ethucy" / "datasets"
 
@@ -285,3 +285,51 @@ def test_const_vel_reproduces_reference_on_real_files() -> None:
         1.14, abs=0.005
     )
     assert [r.num_peds for r in rows[:5]] == [181, 1053, 24334, 2253, 5833]
+
+
+# -- DROGON-E folds ------------------------------------------------------------------------------
+
+
+def test_fold_config_reads_the_layout_and_checks_a_mismatch(tmp_path: Path) -> None:
+    from drogon.data.protocol import FoldConfigError, check_config_for_sample, fold_config
+
+    _fixture_file(tmp_path)
+    s = load_ethucy(tmp_path, "scene", "test")[0]
+    cfg = fold_config("small", "drogon-e", {"max_steps": 3}, s)
+    assert (cfg.tau, cfg.delta, cfg.dt_s, cfg.grid_size_px, cfg.grid_res_m) == (
+        8,
+        12,
+        0.4,
+        160,
+        0.25,
+    )
+    assert (cfg.out_step, cfg.out_res_m, cfg.max_steps) == (3, 1.0, 3)
+    # a sample rasterized at another resolution no longer fits this config
+    other = load_ethucy(tmp_path, "scene", "test", EthUcyConfig(grid=BevGrid(160, 0.5)))[0]
+    with pytest.raises(FoldConfigError, match=r"grid_res_m=0.25 \(the samples have 0.5\)"):
+        check_config_for_sample(cfg, other)
+    with pytest.raises(FoldConfigError, match=r"delta=12 \(the samples have 8\)"):
+        check_config_for_sample(
+            cfg, load_ethucy(tmp_path, "scene", "test", EthUcyConfig(pred_len=8))[0]
+        )
+
+
+def test_fold_checkpoints_place_each_run_on_its_scene(tmp_path: Path) -> None:
+    from drogon.checkpoint import save_model
+    from drogon.data.protocol import fold_checkpoints, fold_config
+    from drogon.model import Drogon
+
+    _fixture_file(tmp_path)
+    model = Drogon(fold_config("small", "drogon-e", {}, load_ethucy(tmp_path, "scene", "test")[0]))
+    a = save_model(tmp_path / "runs" / "eth" / "model.safetensors", model, {"data": "ethucy:x#eth"})
+    b = save_model(tmp_path / "loose" / "model.safetensors", model, {"data": "ethucy:x"})
+    assert fold_checkpoints([str(a.parent)]) == {"eth": a}
+    assert fold_checkpoints([str(tmp_path / "runs")]) == {"eth": a}
+    assert fold_checkpoints([str(b)], ["zara2"]) == {"zara2": b}
+    assert fold_checkpoints([f"hotel={b}"]) == {"hotel": b}
+    with pytest.raises(ValueError, match="records no ETH/UCY fold"):
+        fold_checkpoints([str(b)])
+    with pytest.raises(ValueError, match="eth already has checkpoint"):
+        fold_checkpoints([str(a), f"eth={b}"])
+    with pytest.raises(ValueError, match="unknown ETH/UCY scene 'mars'"):
+        fold_checkpoints([f"mars={b}"])

@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# DROGON-E on the five ETH/UCY leave-one-out folds, one after another, then the table and figure.
+#
+#   nohup flock runs/cpu.lock bench/ethucy_folds.sh > runs/ethucy_folds.log 2>&1 &
+#
+# Resumable: run it again after an interruption; a finished fold (RUNS/SCENE/.done) is
+# skipped and an interrupted one resumes from its state.pt. Environment:
+#   DATA     ETH/UCY datasets folder   (default ../shared/data/ethucy/datasets)
+#   RUNS     run folder, one sub-folder per left-out scene (default runs/ethucy)
+#   STEPS    optimiser steps per fold  (default: ETHUCY_FOLD_OVERRIDES, 900)
+#   THREADS  torch CPU threads         (default 2)
+#   RESULTS  table stem                (default bench/results/ethucy_drogon_e -> .json, .md)
+#   FIGURE   samples figure            (default docs/img/ethucy_samples.png)
+# Writes RUNS/<scene>/ (checkpoints, logs), RESULTS.{json,md} and FIGURE.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+DATA=${DATA:-../shared/data/ethucy/datasets}
+RUNS=${RUNS:-runs/ethucy}
+THREADS=${THREADS:-2}
+RESULTS=${RESULTS:-bench/results/ethucy_drogon_e}
+FIGURE=${FIGURE:-docs/img/ethucy_samples.png}
+STEPS_SET=()
+if [ -n "${STEPS:-}" ]; then STEPS_SET=(--set "max_steps=$STEPS"); fi
+mkdir -p "$RUNS" "$(dirname "$RESULTS")" "$(dirname "$FIGURE")"
+echo "ethucy folds start $(date -u)"
+for scene in eth hotel univ zara1 zara2; do
+  if [ -f "$RUNS/$scene/.done" ]; then
+    echo "$scene: done before, skipped"
+    continue
+  fi
+  t0=$(date +%s)
+  .venv/bin/drogon-sim train --data "ethucy:$DATA" --scene "$scene" --variant drogon-e \
+    --out "$RUNS/$scene" --threads "$THREADS" --no-progress "${STEPS_SET[@]}" \
+    > "$RUNS/train_$scene.log" 2>&1
+  touch "$RUNS/$scene/.done"
+  echo "$scene: trained in $(( $(date +%s) - t0 )) s, ending $(date -u +%H:%M:%S) UTC" \
+    | tee -a "$RUNS/times.txt"
+done
+t0=$(date +%s)
+.venv/bin/drogon-sim evaluate --data "ethucy:$DATA" --ckpt "$RUNS" --threads "$THREADS" \
+  --json "$RESULTS.json" > "$RUNS/eval.txt"
+{
+  echo "# DROGON-E on ETH/UCY (leave-one-out, obs 8 / pred 12 at 0.4 s)"
+  echo
+  echo "Best-of-20 minADE / minFDE per pedestrian (m); one checkpoint per fold"
+  echo "(\`bench/ethucy_folds.sh\`, $(date -u +%Y-%m-%d))."
+  echo
+  echo '```'
+  grep -v '^wrote ' "$RUNS/eval.txt"
+  echo '```'
+  echo
+  echo "Training (THREADS=$THREADS, $(nproc) cores):"
+  echo
+  sed 's/^/- /' "$RUNS/times.txt" 2>/dev/null || true
+} > "$RESULTS.md"
+cat "$RUNS/eval.txt"
+echo "evaluated in $(( $(date +%s) - t0 )) s" | tee -a "$RUNS/times.txt"
+.venv/bin/python bench/ethucy_figure.py --data "$DATA" --ckpt "$RUNS" --out "$FIGURE"
+echo "ethucy folds end $(date -u)"
