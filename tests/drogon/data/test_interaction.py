@@ -333,3 +333,32 @@ def test_without_map_zones_from_tracks(tmp_path: Path) -> None:
     assert s.meta["nondrivable"] == "none" and not s.nondrivable.any() and not s.static_map.any()
     with pytest.raises(ValueError, match="unknown INTERACTION options \\['windowz'\\]"):
         load_interaction(d, windowz=SMALL)
+
+
+def test_evaluate_runs_the_shipped_checkpoint_zero_shot(recording: Path, tmp_path: Path) -> None:
+    """A synthetic-pretrained checkpoint on INTERACTION files, through the CLI, no training."""
+    import json
+
+    import torch
+    from click.testing import CliRunner
+
+    from drogon.cli import evaluate_cmd
+
+    torch.set_num_threads(1)
+    ckpt = (
+        Path(__file__).resolve().parents[3] / "checkpoints" / "drogon-small" / "model.safetensors"
+    )
+    out = tmp_path / "eval.json"
+    r = CliRunner().invoke(
+        evaluate_cmd,
+        ["--ckpt", str(ckpt), "--data", f"interaction:{recording}", "--split", "all"]
+        + ["--agents", "all", "--k", "4", "--json", str(out)],
+    )
+    assert r.exit_code == 0, r.output
+    res = json.loads(out.read_text())
+    assert {"Const-Vel", "DROGON", "DROGON-Prob-4"} <= set(res)
+    n = res["DROGON"]["num_agents"]["4.0"]
+    assert n >= 1 and n == res["Const-Vel"]["num_agents"]["4.0"]
+    # the fixture's cars drive straight at constant speed: Const-Vel is exact, DROGON is not
+    assert res["Const-Vel"]["fde_m"]["4.0"] < 0.05
+    assert 0.0 < res["DROGON"]["fde_m"]["4.0"] < 40.0
