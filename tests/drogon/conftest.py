@@ -184,45 +184,11 @@ def scenes():
     return [make_scene(s) for s in range(8)]
 
 
-TINY_OVERRIDES = {
-    "grid_size_px": 80,
-    "grid_res_m": 1.0,
-    "out_size_px": 20,
-    "stem_channels": (8,),
-    "map_channels": 4,
-    "conv3d_channels": 8,
-    "d": 16,
-    "rel_dim": 16,
-    "theta_hidden": 16,
-    "f_dim": 16,
-    "m": 16,
-    "q_hidden": 16,
-    "z_dim": 4,
-    "intent_hidden": 16,
-    "enc_channels": (4, 8),
-    "dec_channels": (8, 4),
-    "skip_channels": 2,
-    "heatmap_sigma_m": 3.0,
-    "batch_size": 2,
-    "warmup_steps": 2,
-    "log_every": 1,
-    "eval_every": 0,
-    "val_batches": 2,
-}
-"""A tiny layout (80x80 at 1 m in, 20x20 heatmaps) for tests of the training machinery."""
-
-
-def tiny_config(variant: str = "drogon", **overrides):
-    from drogon.config import make_config
-
-    return make_config("small", variant, {**TINY_OVERRIDES, **overrides})
-
-
 def tiny_scene(seed: int, **kw) -> SceneSample:
     return make_scene(seed, size_px=80, res_m=1.0, **kw)
 
 
 @pytest.fixture(scope="session")
-def tiny():
+def tiny(tiny_config):
     """``(config factory, scene factory)`` for the tiny layout."""
     return tiny_config, tiny_scene

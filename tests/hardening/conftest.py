@@ -30,29 +30,6 @@ FAST_GENERATE = {
     "rasterizer": "none",
 }
 
-# A tiny DROGON layout (80x80 cells of 1 m, 20x20 heatmaps): builds in milliseconds.
-TINY = {
-    "grid_size_px": 80,
-    "grid_res_m": 1.0,
-    "out_size_px": 20,
-    "stem_channels": (8,),
-    "map_channels": 4,
-    "conv3d_channels": 8,
-    "d": 16,
-    "rel_dim": 16,
-    "theta_hidden": 16,
-    "f_dim": 16,
-    "m": 16,
-    "q_hidden": 16,
-    "z_dim": 4,
-    "intent_hidden": 16,
-    "enc_channels": (4, 8),
-    "dec_channels": (8, 4),
-    "skip_channels": 2,
-    "batch_size": 2,
-    "eval_every": 0,
-}
-
 
 def _tracks(a: int = 3, t: int = 20, seed: int = 0) -> Tracks:
     rng = np.random.default_rng(seed)
@@ -127,10 +104,3 @@ def fast_generate_config():
     from sim.generate import GenerateConfig
 
     return lambda: GenerateConfig.from_dict(json.loads(json.dumps(FAST_GENERATE)))
-
-
-@pytest.fixture
-def tiny_config():
-    from drogon.config import make_config
-
-    return lambda **over: make_config("small", "drogon", {**TINY, **over})
