@@ -18,7 +18,6 @@ the CPU).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import platform
@@ -32,16 +31,6 @@ from drogon.config import make_config
 from drogon.model import Drogon
 from drogon.predictor import DrogonPredictor
 from sim.sample import SceneSample
-
-PER_AGENT_FIELDS = (
-    "past_xy_m",
-    "past_valid",
-    "future_xy_m",
-    "future_valid",
-    "zone",
-    "dest_zone",
-    "agent_class",
-)
 
 
 def random_scene(cfg, n: int, seed: int = 0) -> SceneSample:
@@ -68,7 +57,7 @@ def random_scene(cfg, n: int, seed: int = 0) -> SceneSample:
 
 
 def one_agent(scene: SceneSample, k: int) -> SceneSample:
-    return dataclasses.replace(scene, **{f: getattr(scene, f)[k : k + 1] for f in PER_AGENT_FIELDS})
+    return scene.select_agents(slice(k, k + 1))
 
 
 def times_ms(fn, repeats: int, warmup: int = 3) -> list[float]:

@@ -24,21 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.sample import SceneSample
-
-_ARRAYS = (
-    "bev",
-    "static_map",
-    "nondrivable",
-    "past_xy_m",
-    "past_valid",
-    "future_xy_m",
-    "future_valid",
-    "zone",
-    "dest_zone",
-    "agent_class",
-    "world_from_local",
-)
+from sim.sample import ARRAY_FIELDS, SceneSample
 
 
 class SampleFileError(ValueError):
@@ -49,7 +35,7 @@ def save_sample_npz(path: str | Path, sample: SceneSample) -> None:
     """Write one sample to ``path`` (``.npz``, compressed) atomically."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp.npz")
-    arrays = {name: np.asarray(getattr(sample, name)) for name in _ARRAYS}
+    arrays = {name: np.asarray(getattr(sample, name)) for name in ARRAY_FIELDS}
     np.savez_compressed(tmp, meta=np.array(json.dumps(sample.meta)), **arrays)
     os.replace(tmp, path)
 
@@ -68,10 +54,10 @@ def read_sample_npz(path: str | Path) -> SceneSample:
         if not isinstance(z, np.lib.npyio.NpzFile):
             raise SampleFileError(f"{path} is a bare .npy array, not a SceneSample .npz")
         with z:
-            missing = [n for n in (*_ARRAYS, "meta") if n not in z.files]
+            missing = [n for n in (*ARRAY_FIELDS, "meta") if n not in z.files]
             if missing:
                 raise SampleFileError(f"{path} is not a SceneSample .npz: missing {missing}")
-            arrays = {n: z[n] for n in _ARRAYS}
+            arrays = {n: z[n] for n in ARRAY_FIELDS}
             meta = json.loads(str(z["meta"]))
     except SampleFileError:
         raise
@@ -192,7 +178,9 @@ class CachedSamples(Sequence):
             s = self.base[i]
             raster = (_quantize(s.bev), _quantize(s.static_map), _quantize(s.nondrivable))
             rest = {
-                n: getattr(s, n) for n in _ARRAYS if n not in ("bev", "static_map", "nondrivable")
+                n: getattr(s, n)
+                for n in ARRAY_FIELDS
+                if n not in ("bev", "static_map", "nondrivable")
             }
             hit = (raster, rest, s.meta)
             self._store[i] = hit

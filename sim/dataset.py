@@ -46,7 +46,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from sim.sample import SceneSample
+from sim.sample import PER_AGENT_FIELDS, SceneSample
 from sim.tracks import Tracks
 
 log = logging.getLogger(__name__)
@@ -57,15 +57,6 @@ INDEX_JSON = "index.json"
 SHARD_DIR = "shards"
 SCENARIO_DIR = "scenarios"
 
-_PER_AGENT = (
-    "past_xy_m",
-    "past_valid",
-    "future_xy_m",
-    "future_valid",
-    "zone",
-    "dest_zone",
-    "agent_class",
-)
 _COMPRESSION = {"compression": "gzip", "compression_opts": 4, "shuffle": True, "fletcher32": True}
 
 
@@ -211,7 +202,7 @@ def _write_h5(tmp: Path, tracks: Tracks, samples: Sequence[StoredSample], attrs:
             _dataset(s, "ego_row", np.array([x.ego_row for x in samples], np.int64))
             _dataset(s, "start", np.array([x.start for x in samples], np.int64))
             _dataset(s, "agent_row", np.concatenate([x.agent_rows for x in samples]))
-            for name in _PER_AGENT:
+            for name in PER_AGENT_FIELDS:
                 _dataset(s, name, np.concatenate([getattr(x.sample, name) for x in samples]))
         s.attrs["num_samples"] = n
         f.flush()
@@ -324,7 +315,7 @@ class ShardReader:
         s = f["samples"]
         a, b = int(self._offset[i]), int(self._offset[i + 1])
         try:
-            per = {name: s[name][a:b] for name in _PER_AGENT}
+            per = {name: s[name][a:b] for name in PER_AGENT_FIELDS}
             bev = s["bev"][i].astype(np.float32) / 255.0
             sm = s["static_map"][i].astype(np.float32) / 255.0
             nd = s["nondrivable"][i].astype(np.float32)

@@ -6,9 +6,29 @@ Stage 1 (relational inference over the BEV) runs once per scene.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+
+PER_AGENT_FIELDS: tuple[str, ...] = (
+    "past_xy_m",
+    "past_valid",
+    "future_xy_m",
+    "future_valid",
+    "zone",
+    "dest_zone",
+    "agent_class",
+)
+"""The :class:`SceneSample` arrays with one row per target agent (axis 0)."""
+
+ARRAY_FIELDS: tuple[str, ...] = (
+    "bev",
+    "static_map",
+    "nondrivable",
+    *PER_AGENT_FIELDS,
+    "world_from_local",
+)
+"""Every array field of :class:`SceneSample` (all but ``meta``), in declaration order."""
 
 
 @dataclass(frozen=True)
@@ -54,3 +74,7 @@ class SceneSample:
     @property
     def num_agents(self) -> int:
         return int(self.past_xy_m.shape[0])
+
+    def select_agents(self, idx) -> SceneSample:
+        """The same scene with only the target agents ``idx`` (a slice, indices or a mask)."""
+        return replace(self, **{f: getattr(self, f)[idx] for f in PER_AGENT_FIELDS})

@@ -69,21 +69,7 @@ def test_stage1_shared_equals_per_agent(scenes, options):
     scene = scenes[0]
     together = model.predict(collate_scenes([scene]), mode="single")["trajectories_m"]
     for k in range(scene.num_agents):
-        one = dataclasses.replace(
-            scene,
-            **{
-                f: getattr(scene, f)[k : k + 1]
-                for f in (
-                    "past_xy_m",
-                    "past_valid",
-                    "future_xy_m",
-                    "future_valid",
-                    "zone",
-                    "dest_zone",
-                    "agent_class",
-                )
-            },
-        )
+        one = scene.select_agents(slice(k, k + 1))
         alone = model.predict(collate_scenes([one]), mode="single")["trajectories_m"]
         torch.testing.assert_close(alone[0], together[k], atol=1e-4, rtol=1e-4)
 
