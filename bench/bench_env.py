@@ -39,6 +39,15 @@ import warnings  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 
 
+def _rates(sim_s: float, steps: int, wall_s: float, cpu_s: float, episodes: int) -> dict:
+    return {
+        "sim_s_per_wall_s": sim_s / wall_s,
+        "sim_s_per_cpu_s": sim_s / cpu_s,
+        "steps_per_s": steps / wall_s,
+        "episodes": episodes,
+    }
+
+
 def run_sumo(
     scenario: str,
     planner: str,
@@ -92,12 +101,7 @@ def run_sumo(
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         env.close()
-    return {
-        "sim_s_per_wall_s": sim_s / wall,
-        "sim_s_per_cpu_s": sim_s / cpu,
-        "steps_per_s": steps / wall,
-        "episodes": episodes,
-    }
+    return _rates(sim_s, steps, wall, cpu, episodes)
 
 
 def run_runner(scenario: str, seconds: float, seed: int) -> dict:
@@ -117,12 +121,7 @@ def run_runner(scenario: str, seconds: float, seed: int) -> dict:
             wall += time.perf_counter() - t0
             cpu += time.process_time() - c0
             steps += 3000
-    return {
-        "sim_s_per_wall_s": 0.1 * steps / wall,
-        "sim_s_per_cpu_s": 0.1 * steps / cpu,
-        "steps_per_s": steps / wall,
-        "episodes": 0,
-    }
+    return _rates(0.1 * steps, steps, wall, cpu, 0)
 
 
 def run_highway(seconds: float, seed: int) -> dict:
@@ -150,12 +149,7 @@ def run_highway(seconds: float, seed: int) -> dict:
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         env.close()
-    return {
-        "sim_s_per_wall_s": sim_s / wall,
-        "sim_s_per_cpu_s": sim_s / cpu,
-        "steps_per_s": steps / wall,
-        "episodes": episodes,
-    }
+    return _rates(sim_s, steps, wall, cpu, episodes)
 
 
 HIGHWAY = "highway-env intersection-v0"

@@ -30,15 +30,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-
-
-def rss_mb() -> float:
-    """Resident set size of this process (MiB), from ``/proc/self/status``."""
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    raise RuntimeError("no VmRSS in /proc/self/status (not Linux?)")
+from soak_env import rss_mb  # noqa: E402  (this folder is sys.path[0])
 
 
 def open_fds() -> int:
