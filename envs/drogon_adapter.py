@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from envs.predictors import WorldPrediction, pad_intention, resample_time
+from envs.prediction import WorldPrediction, pad_intention, resample_time
 
 
 class DrogonEnvPredictor:

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from envs.ego import EGO_ID, LANE_STRATEGIC_ONLY
-from envs.predictors import NUM_ZONES, WorldPrediction
+from envs.prediction import NUM_ZONES, WorldPrediction
 
 _STATE_DIR: Path | None = None
 

@@ -4,7 +4,8 @@ An :class:`EnvPredictor` looks at the live env (its agent history, its SUMO
 simulation for the oracle) and returns a :class:`WorldPrediction` for a list of
 agent ids: K weighted futures per agent at 10 Hz from the current time, in the
 **world frame**. The drogon predictors (:mod:`drogon.predictor`) sit behind
-adapters here; the oracle is in :mod:`envs.oracle`.
+adapters here; the oracle is in :mod:`envs.oracle`. What a predictor returns
+(:class:`WorldPrediction`) lives in :mod:`envs.prediction`, which all of them import.
 
 Registered: ``none`` (no predictions), ``const-vel`` (drogon's constant-velocity
 baseline), ``oracle`` (SUMO's own futures), ``drogon`` (a trained checkpoint, by
@@ -13,55 +14,32 @@ default the shipped ``checkpoints/drogon-small``).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
+from envs.prediction import NUM_ZONES, WorldPrediction, pad_intention, resample_time
 from sim.conventions import DT_S
 
-NUM_ZONES = 5
-"""Size of the intention distribution (G = 5: the middle plus up to four arms)."""
+__all__ = [
+    "DEFAULT_CHECKPOINT",
+    "ENV_PREDICTORS",
+    "NUM_ZONES",
+    "ConstVelEnvPredictor",
+    "EnvPredictor",
+    "NoPredictor",
+    "WorldPrediction",
+    "make_env_predictor",
+    "pad_intention",
+    "register_predictor",
+    "resample_time",
+]
+"""Public names; the prediction types come from :mod:`envs.prediction` (kept here too)."""
+
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "drogon-small"
 """The DROGON checkpoint used when none is given."""
-
-
-@dataclass(frozen=True)
-class WorldPrediction:
-    """K weighted futures per agent, from the current step on.
-
-    Attributes:
-        agent_ids: ``(N,)`` the agents, in the order asked for.
-        xy_m: ``(N, K, T, 2)`` float32 centres at now + 0.1 s .. now + T * 0.1 s,
-            world frame, metres (zeros where not valid).
-        weights: ``(N, K)`` float32, rows summing to 1.
-        intention: ``(N, G)`` float32 distribution over the zones relative to the
-            ego (0 = middle, 1 = the ego's approach arm, then clockwise), G = 5.
-        valid: ``(N,)`` bool, agents that were predicted.
-        time_s: simulation time the prediction was made at.
-    """
-
-    agent_ids: tuple[str, ...]
-    xy_m: np.ndarray
-    weights: np.ndarray
-    intention: np.ndarray
-    valid: np.ndarray
-    time_s: float
-
-    @staticmethod
-    def empty(ids: tuple[str, ...], k: int, t: int, time_s: float) -> WorldPrediction:
-        n = len(ids)
-        return WorldPrediction(
-            ids,
-            np.zeros((n, k, t, 2), np.float32),
-            np.full((n, k), 1.0 / k, np.float32),
-            np.full((n, NUM_ZONES), 1.0 / NUM_ZONES, np.float32),
-            np.zeros(n, bool),
-            time_s,
-        )
 
 
 class EnvPredictor(Protocol):
@@ -72,37 +50,6 @@ class EnvPredictor(Protocol):
     def predict(
         self, env, agent_ids: tuple[str, ...], num_samples: int, horizon_steps: int
     ) -> WorldPrediction: ...
-
-
-def resample_time(xy: np.ndarray, dt_s: float, horizon_steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """Resample ``(..., T_in, 2)`` positions at ``dt_s`` onto the 10 Hz grid.
-
-    Returns:
-        ``(..., horizon_steps, 2)`` positions (linear interpolation, constant past the
-        last input frame) and ``(horizon_steps,)`` bool, True where covered by the input.
-    """
-    t_in = dt_s * np.arange(1, xy.shape[-2] + 1)
-    t_out = DT_S * np.arange(1, horizon_steps + 1)
-    if math.isclose(dt_s, DT_S) and xy.shape[-2] >= horizon_steps:
-        return xy[..., :horizon_steps, :], np.ones(horizon_steps, bool)
-    flat = xy.reshape(-1, xy.shape[-2], 2)
-    out = np.empty((flat.shape[0], horizon_steps, 2), np.float32)
-    for c in range(2):
-        for i in range(flat.shape[0]):
-            out[i, :, c] = np.interp(t_out, t_in, flat[i, :, c])
-    return out.reshape(*xy.shape[:-2], horizon_steps, 2), t_out <= t_in[-1] + 1e-9
-
-
-def pad_intention(p: np.ndarray) -> np.ndarray:
-    """Pad or fold an ``(N, G')`` intention distribution to G = :data:`NUM_ZONES`."""
-    n, g = p.shape
-    if g == NUM_ZONES:
-        return p.astype(np.float32)
-    out = np.zeros((n, NUM_ZONES), np.float32)
-    m = min(g, NUM_ZONES)
-    out[:, :m] = p[:, :m]
-    s = out.sum(axis=1, keepdims=True)
-    return np.where(s > 0, out / np.maximum(s, 1e-12), 1.0 / NUM_ZONES).astype(np.float32)
 
 
 # ---------------------------------------------------------------------- predictors
