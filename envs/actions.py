@@ -8,6 +8,12 @@ same everywhere:
   (a ``ValueError``) naming the value and the expected space; nothing reaches SUMO;
 * finite values outside the bounds -> clipped to the bounds (documented clip);
   the clip is reported in ``info["action_clipped"]``.
+
+With ``config.normalize_actions`` the continuous types take values in [-1, 1]
+(gymnasium's recommended normalized ``Box``): a value ``u`` maps to
+``u * max`` for ``u >= 0`` and ``-u * min`` for ``u < 0`` (so 0 is no acceleration,
+-1 the strongest braking and 1 the strongest acceleration; steering scales by
+``steer_max_rad``), after clipping ``u`` to [-1, 1].
 """
 
 from __future__ import annotations
@@ -57,6 +63,11 @@ def _as_vector(action: object, n: int, name: str) -> np.ndarray:
     return a
 
 
+def _denormalize(u: float, lo: float, hi: float) -> float:
+    """[-1, 1] -> [lo, hi] with 0 -> 0 (``lo < 0 < hi``)."""
+    return u * hi if u >= 0 else -u * lo
+
+
 class ActionType:
     """Base class: a gymnasium space and the mapping to an :class:`EgoCommand`."""
 
@@ -82,12 +93,17 @@ class Acceleration(ActionType):
 
     @property
     def space(self) -> spaces.Box:
+        if self.config.normalize_actions:
+            return spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         lo, hi = self.config.accel_range_mps2
         return spaces.Box(np.float32(lo), np.float32(hi), shape=(1,), dtype=np.float32)
 
     def command(self, action: object, speed_mps: float) -> EgoCommand:
         a = _as_vector(action, 1, self.name)
         lo, hi = self.config.accel_range_mps2
+        if self.config.normalize_actions:
+            u = float(np.clip(a[0], -1.0, 1.0))
+            return EgoCommand(_denormalize(u, lo, hi), clipped=u != a[0])
         c = float(np.clip(a[0], lo, hi))
         return EgoCommand(c, clipped=c != a[0])
 
@@ -137,6 +153,8 @@ class AccelerationSteering(ActionType):
 
     @property
     def space(self) -> spaces.Box:
+        if self.config.normalize_actions:
+            return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         lo, hi = self.config.accel_range_mps2
         s = self.config.steer_max_rad
         return spaces.Box(
@@ -147,6 +165,13 @@ class AccelerationSteering(ActionType):
         a = _as_vector(action, 2, self.name)
         lo, hi = self.config.accel_range_mps2
         s = self.config.steer_max_rad
+        if self.config.normalize_actions:
+            u = np.clip(a, -1.0, 1.0)
+            return EgoCommand(
+                _denormalize(float(u[0]), lo, hi),
+                steer_rad=float(u[1]) * s,
+                clipped=bool(np.any(u != a)),
+            )
         c = np.array([np.clip(a[0], lo, hi), np.clip(a[1], -s, s)])
         return EgoCommand(float(c[0]), steer_rad=float(c[1]), clipped=bool(np.any(c != a)))
 

@@ -7,6 +7,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+SUMO_BACKENDS = ("auto", "libsumo", "traci")
+"""Values of ``sumo_backend`` (the same as :data:`sim.runner.BACKENDS`)."""
+
 
 class ConfigError(ValueError):
     """A configuration value or key is invalid; the message names it."""
@@ -58,6 +61,12 @@ class IntersectionConfig:
         collision_reward, arrived_reward, progress_reward_per_m, jerk_penalty:
             reward terms (see the env docstring).
         gui: run ``sumo-gui`` through traci instead of libsumo.
+        sumo_backend: ``"auto"`` (libsumo for the first env of a process, a
+            labelled traci connection for every further one), ``"libsumo"``
+            (refuse a second env in the process) or ``"traci"``
+            (:data:`sim.runner.BACKENDS`).
+        normalize_actions: continuous actions are in [-1, 1] (0 = no acceleration,
+            no steering; -1 and 1 map to the bounds) instead of SI units.
         reuse_traffic: an unseeded ``reset()`` keeps the running simulation (the
             old ego is removed, a few seconds of traffic pass, a new ego is
             inserted) instead of restarting SUMO; a seeded reset always restarts.
@@ -96,6 +105,8 @@ class IntersectionConfig:
     progress_reward_per_m: float = 0.01
     jerk_penalty: float = 0.0
     gui: bool = False
+    sumo_backend: str = "auto"
+    normalize_actions: bool = False
     reuse_traffic: bool = True
 
     def __post_init__(self) -> None:
@@ -139,6 +150,10 @@ class IntersectionConfig:
             raise ConfigError("observation must name at least one observation type")
         if self.reckless_share is not None and not 0.0 <= self.reckless_share <= 1.0:
             raise ConfigError(f"reckless_share={self.reckless_share!r}: expected 0..1 or None")
+        if self.sumo_backend not in SUMO_BACKENDS:
+            raise ConfigError(
+                f"sumo_backend={self.sumo_backend!r}: expected one of {list(SUMO_BACKENDS)}"
+            )
         for name in ("ego_origin_arm", "ego_dest_arm"):
             v = getattr(self, name)
             if v is not None and (not isinstance(v, int) or v < 1):

@@ -46,8 +46,20 @@ class EpisodeLog:
         offroad_m: per-step largest distance of an ego box corner outside the drivable area.
         ttc_s: per-step time to collision (``inf`` when none within the horizon).
         speed_limit_mps: per-step speed limit of the ego's lane.
+        in_junction: per-step: the ego's front is on one of the junction's internal
+            lanes (SUMO puts a vehicle there once its front bumper crosses the stop line).
+        front_to_entry_m: per-step arc length from the ego's front bumper to the
+            junction entry (the stop line) along its route; negative once past it.
+        signal: per-step SUMO state character of the ego's next traffic-light link
+            ("r", "y", "G", ... ; "" when there is none within range or it is behind).
+        heading_error_rad: per-step absolute angle between the ego's heading and the
+            direction of the lane SUMO places it on, in [0, pi] (0 off any known lane).
+        junction_control: SUMO type of the junction of interest ("traffic_light",
+            "allway_stop", "priority", ...).
         collisions: collision events (the first one ends the episode).
-        termination: "collision", "offroad", "arrived", "ego_lost", "time_limit" or "".
+        termination: "collision", "offroad", "arrived", "ego_lost", "time_limit",
+            "sumo_error" or "".
+        error: what went wrong when ``termination == "sumo_error"``.
         arrival_time_s: seconds from the start to arrival (None if it did not arrive).
     """
 
@@ -64,8 +76,14 @@ class EpisodeLog:
     offroad_m: list[float] = field(default_factory=list)
     ttc_s: list[float] = field(default_factory=list)
     speed_limit_mps: list[float] = field(default_factory=list)
+    in_junction: list[bool] = field(default_factory=list)
+    front_to_entry_m: list[float] = field(default_factory=list)
+    signal: list[str] = field(default_factory=list)
+    heading_error_rad: list[float] = field(default_factory=list)
+    junction_control: str = ""
     collisions: list[CollisionEvent] = field(default_factory=list)
     termination: str = ""
+    error: str = ""
     arrival_time_s: float | None = None
 
     def append(
@@ -79,7 +97,12 @@ class EpisodeLog:
         offroad_m: float,
         ttc_s: float,
         speed_limit_mps: float,
+        in_junction: bool = False,
+        front_to_entry_m: float = 0.0,
+        signal: str = "",
+        heading_error_rad: float = 0.0,
     ) -> None:
+        """Add one step's row (the last four feed :mod:`envs.infractions`)."""
         self.t_s.append(t_s)
         self.xy_m.append(xy_m)
         self.yaw_rad.append(yaw_rad)
@@ -89,6 +112,10 @@ class EpisodeLog:
         self.offroad_m.append(offroad_m)
         self.ttc_s.append(ttc_s)
         self.speed_limit_mps.append(speed_limit_mps)
+        self.in_junction.append(bool(in_junction))
+        self.front_to_entry_m.append(float(front_to_entry_m))
+        self.signal.append(signal)
+        self.heading_error_rad.append(float(heading_error_rad))
 
     @property
     def num_steps(self) -> int:
@@ -110,4 +137,7 @@ class EpisodeLog:
             "offroad_m": np.asarray(self.offroad_m, np.float64),
             "ttc_s": np.asarray(self.ttc_s, np.float64),
             "speed_limit_mps": np.asarray(self.speed_limit_mps, np.float64),
+            "in_junction": np.asarray(self.in_junction, bool),
+            "front_to_entry_m": np.asarray(self.front_to_entry_m, np.float64),
+            "heading_error_rad": np.asarray(self.heading_error_rad, np.float64),
         }

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from envs import infractions as I
 from envs import metrics as M
 from envs.actions import EgoCommand, make_action_type
 from envs.config import IntersectionConfig
@@ -27,7 +28,7 @@ from envs.road import road_map
 from envs.scenario_source import demand_end_s, resolve_scenario
 from envs.traffic import AgentBook, AgentFrame, History
 from sim.conventions import DT_S
-from sim.runner import FrameState, SimulationAlreadyRunning, SumoSimulation
+from sim.runner import FrameState, SimulationAlreadyRunning, SumoError, SumoSimulation
 
 log = logging.getLogger(__name__)
 
@@ -91,6 +92,11 @@ class SumoDrivingEnv(gym.Env):
         self._done = True
         self._seed: int | None = None
         self._demand_end_s = demand_end_s(Path(self.files.sumocfg))
+        junction = self.road.net.junctions.get(self.files.junction_id)
+        self.junction_control = junction.type if junction is not None else ""
+        self._has_tls = bool(self.road.net.tls_ids)
+        self._signal_cache: tuple[float, str, float] = (math.nan, "", SIGNAL_RANGE_M)
+        self._stop_done = False
 
     # ------------------------------------------------------------------ hooks
     def _reward(self, progress_delta_m: float, termination: str) -> float:
@@ -117,6 +123,8 @@ class SumoDrivingEnv(gym.Env):
         self.history.clear()
         self._entry_time = {}
         self.render_overlays = {}
+        self._stop_done = False
+        self._signal_cache = (math.nan, "", SIGNAL_RANGE_M)
         if options:
             self.ego.config = IntersectionConfig.coerce(
                 self.config,
@@ -156,6 +164,7 @@ class SumoDrivingEnv(gym.Env):
             seed=seed,
             route=(self.ego.route.origin_arm, self.ego.route.dest_arm),
             route_length_m=self.ego.route_length_m,
+            junction_control=self.junction_control,
         )
         self._note_entry(EGO_ID, self.ego.state.road_id)
         self._log_step(offroad_m=self._offroad_m())
@@ -170,7 +179,13 @@ class SumoDrivingEnv(gym.Env):
         for _ in range(self.config.policy_period_steps):
             if cmd.target_speed_mps is not None:
                 cmd = self.action_type.command(action, self.ego.state.speed_mps)
-            termination = self._sim_step(cmd)
+            try:
+                termination = self._sim_step(cmd)
+            except SumoError as exc:  # the episode ends; the next reset restarts SUMO
+                log.warning("SUMO failed during the episode: %s", exc)
+                self._close_sim()
+                termination = self.episode.termination = "sumo_error"
+                self.episode.error = str(exc)
             if termination:
                 break
         truncated = not termination and self._is_truncated()
@@ -185,6 +200,8 @@ class SumoDrivingEnv(gym.Env):
         if self._done:
             info["metrics"] = M.episode_metrics(self.episode)
             info["episode_log"] = self.episode
+            if self.episode.error:
+                info["error"] = self.episode.error
         return self._observation(), float(reward), terminated, truncated, info
 
     def _prepare_traffic(self, rng: np.random.Generator, reuse: bool) -> None:
@@ -215,19 +232,21 @@ class SumoDrivingEnv(gym.Env):
             seed=sumo_seed,
             gui=self.config.gui,
             extra_args=SUMO_EXTRA_ARGS,
+            backend=self.config.sumo_backend,
         )
         try:
             self.sim.start()
         except SimulationAlreadyRunning as exc:
             self.sim = None
             raise EnvError(
-                f"{exc}. Each drogon_sim env needs its own process: use "
-                "gymnasium.make_vec(id, num_envs=N, vectorization_mode='async') for several envs."
+                f"{exc}. With sumo_backend='libsumo' each drogon_sim env needs its own "
+                "process: use sumo_backend='auto' (further envs run on traci) or "
+                "gymnasium.make_vec(id, num_envs=N, vectorization_mode='async')."
             ) from exc
         self.book = AgentBook()
 
     def render(self):
-        if self.render_mode != "rgb_array" or self.ego.state is None:
+        if self.render_mode != "rgb_array" or self.ego.state is None or self.agents is None:
             return None
         from envs.render import render_topdown
 
@@ -363,6 +382,46 @@ class SumoDrivingEnv(gym.Env):
             )
         return bool(self.episode.collisions)
 
+    def _junction_row(self) -> tuple[bool, float, str, float]:
+        """In the junction, front-to-stop-line distance (m), next signal character and
+        heading error (rad) of the ego now (the inputs of :mod:`envs.infractions`)."""
+        e, st = self.ego, self.ego.state
+        inside = st.road_id.startswith(self._junction_prefix)
+        front = e.entry_s_m - e.s_m - 0.5 * self.config.ego_length_m
+        signal = ""
+        if self._has_tls and not inside and front < SIGNAL_RANGE_M:
+            signal = self._next_signal()[0]
+        if (
+            not self._stop_done
+            and st.speed_mps < I.STOP_SPEED_MPS
+            and -0.5 <= front <= I.STOP_ZONE_M
+            and not inside
+        ):
+            self._stop_done = True
+        err = 0.0
+        if self.action_type.steering:  # lane-following actions keep the ego on its lanes
+            h = self.road.lane_heading_rad(st.lane_id, st.xy_m)
+            if h is not None:
+                err = abs((st.yaw_rad - h + math.pi) % (2 * math.pi) - math.pi)
+        return inside, front, signal, err
+
+    def _next_signal(self) -> tuple[str, float]:
+        """SUMO state character and distance (m, from the ego's front) of the ego's next
+        traffic-light link within :data:`SIGNAL_RANGE_M` (``("", SIGNAL_RANGE_M)`` if none);
+        read once per simulation step."""
+        t = self.sim.time_s if self.sim is not None else math.nan
+        if self._signal_cache[0] != t:
+            ch, dist = "", SIGNAL_RANGE_M
+            try:
+                for _tls, _idx, d, state in self.sim.api.vehicle.getNextTLS(EGO_ID):
+                    if d <= SIGNAL_RANGE_M:
+                        ch, dist = state, float(d)
+                    break
+            except Exception:  # noqa: BLE001 - no signal information (e.g. ego just left)
+                pass
+            self._signal_cache = (t, ch, dist)
+        return self._signal_cache[1], self._signal_cache[2]
+
     def _log_step(self, offroad_m: float) -> None:
         st, ag = self.ego.state, self.agents
         ttc = M.time_to_collision_s(
@@ -386,6 +445,7 @@ class SumoDrivingEnv(gym.Env):
             offroad_m,
             ttc,
             self.ego.speed_limit_mps,
+            *self._junction_row(),
         )
 
     # ------------------------------------------------------------------ observation
@@ -393,13 +453,15 @@ class SumoDrivingEnv(gym.Env):
         """The ego as observation types see it."""
         e, st = self.ego, self.ego.state
         sig, dist = 0.0, SIGNAL_RANGE_M
-        try:
-            for _tls, _idx, d, state in self.sim.api.vehicle.getNextTLS(EGO_ID):
-                if d <= SIGNAL_RANGE_M:
-                    sig, dist = _SIGNAL.get(state, 0.0), float(d)
-                break
-        except Exception:  # noqa: BLE001 - no signal information (e.g. ego just left)
-            pass
+        if self._has_tls:
+            ch, d = self._next_signal()
+            if ch:
+                sig, dist = _SIGNAL.get(ch, 0.0), d
+        elif self.junction_control in I.STOP_CONTROLS and not self._stop_done:
+            # An all-way stop is a red light until the ego has stood at its stop line.
+            front = e.entry_s_m - e.s_m - 0.5 * self.config.ego_length_m
+            if -1.0 < front < SIGNAL_RANGE_M and not st.road_id.startswith(self._junction_prefix):
+                sig, dist = 1.0, max(front, 0.0)
         # Junction entry/exit and goal are measured on the reference path, the path
         # ahead on the current lane: shift the lane path so both share the ego's position.
         shift = e.lane_s_m - e.s_m
@@ -458,17 +520,43 @@ class IntersectionEnv(SumoDrivingEnv):
     planner's mistakes are real collisions.
 
     ## Observation Space
-    A ``Dict`` made of the configured observation types (``config.observation``);
-    see :mod:`envs.observations` for the table of keys, shapes and units
-    (``kinematics``: ``ego (10,)``, ``agents (N, 10)``, ``path (M, 2)``, ego frame,
-    metres and m/s; ``bev``: ``(3, H, W)`` in [0, 1]).
+    A ``Dict`` made of the configured observation types (``config.observation``,
+    :mod:`envs.observations`). The default ``kinematics`` type gives three
+    float32 ``Box`` entries in the ego frame (origin at the ego's centre, x along
+    its heading, y to its left); values beyond the bounds are clipped to them:
+
+    | Key | Shape | Index | Observation | Min | Max | Unit |
+    |-----|-------|-------|-------------|-----|-----|------|
+    | ego | (10,) | 0 | speed | 0 | max(ego_max_speed_mps, 70) | m/s |
+    | | | 1 | acceleration (measured) | -15 | 15 | m/s^2 |
+    | | | 2, 3 | length, width | 0 | 25, 5 | m |
+    | | | 4 | lane speed limit | 0 | 70 | m/s |
+    | | | 5 | distance to the junction entry (negative once past) | -1000 | 1000 | m |
+    | | | 6 | distance to the junction exit | -1000 | 1000 | m |
+    | | | 7 | distance to the goal | -1000 | 1000 | m |
+    | | | 8 | next signal: 0 none/green, 0.5 yellow, 1 red or an all-way stop not yet stopped at | 0 | 1 | - |
+    | | | 9 | front bumper to that stop line (100 if none) | 0 | 100 | m |
+    | agents | (N, 10) | 0 | present (0/1); absent rows are all 0 | 0 | 1 | - |
+    | | | 1, 2 | x, y of the centre | -obs_range_m | obs_range_m | m |
+    | | | 3, 4 | vx, vy | -70 | 70 | m/s |
+    | | | 5, 6 | cos, sin of the heading relative to the ego | -1 | 1 | - |
+    | | | 7, 8 | length, width | 0 | 25, 5 | m |
+    | | | 9 | vulnerable road user (0/1) | 0 | 1 | - |
+    | path | (M, 2) | | route-ahead points every ``path_spacing_m`` | -R | R | m |
+
+    N = ``max_agents`` (nearest first, within ``obs_range_m``), M =
+    ``path_points``, R = ``path_spacing_m * path_points + obs_range_m``. The
+    ``bev`` type adds ``bev`` ``(3, H, W)`` in [0, 1] (max height, intensity,
+    density).
 
     ## Action Space
     By ``config.action`` (:mod:`envs.actions`): ``acceleration`` ``Box(1,)`` in
     m/s^2 (default [-8, 3]); ``target_speed`` ``Discrete(3)`` (0, 4.5, 9 m/s, as
     highway-env's intersection); ``acceleration_steering`` ``Box(2,)``
-    (m/s^2, rad). Out-of-range values are clipped (``info["action_clipped"]``);
-    NaN/inf or a wrong shape raise :class:`envs.actions.ActionError`.
+    (m/s^2, rad). ``normalize_actions=True`` makes the continuous ones
+    ``Box(-1, 1)`` (0 = no acceleration; -1/1 = the bounds). Out-of-range values
+    are clipped (``info["action_clipped"]``); NaN/inf or a wrong shape raise
+    :class:`envs.actions.ActionError`.
 
     ## Reward
     ``progress_reward_per_m`` per metre along the route, ``arrived_reward`` on
@@ -483,20 +571,24 @@ class IntersectionEnv(SumoDrivingEnv):
 
     ## Episode End
     Terminated on a collision, on leaving the drivable area by more than
-    ``offroad_terminate_m``, on arrival (``goal_after_exit_m`` past the junction)
-    or if SUMO removed the ego. Truncated after ``time_limit_s``. The final
-    ``info`` carries ``metrics`` (:func:`envs.metrics.episode_metrics`) and the
-    ``episode_log``.
+    ``offroad_terminate_m``, on arrival (``goal_after_exit_m`` past the junction),
+    if SUMO removed the ego (``ego_lost``) or if SUMO failed (``sumo_error``, the
+    message in ``info["error"]``; the next reset restarts SUMO). Truncated after
+    ``time_limit_s``. The final ``info`` carries ``metrics``
+    (:func:`envs.metrics.episode_metrics`, intersection infractions included) and
+    the ``episode_log``.
 
     ## Arguments
     ``gymnasium.make("drogon_sim/Intersection-v0", config={...}, **overrides)``
     with the fields of :class:`envs.config.IntersectionConfig` (unknown keys are
     rejected by name); ``render_mode="rgb_array"`` gives a top-down picture.
-    Only one env per process (libsumo); use
+    The first env of a process runs on libsumo, every further one on its own
+    labelled traci connection (``sumo_backend``); for speed, use
     ``gymnasium.make_vec(..., vectorization_mode="async")`` for several.
 
     ## Version History
-    * v0: initial version.
+    * v0: initial version; finite observation bounds, normalized actions,
+      infractions and several envs per process added without changing the id.
     """
 
     def _reward(self, progress_delta_m: float, termination: str) -> float:

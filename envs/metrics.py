@@ -31,6 +31,15 @@ Definitions:
   (making progress: route_progress >= :data:`MIN_PROGRESS_RATIO`) x the weighted
   mean of ttc_compliance (5), route_progress (5), speed_limit_compliance (4) and
   comfort (2).
+* ``red_light``, ``stop_sign``, ``junction_blocking``, ``wrong_way``,
+  ``wrong_way_m``, ``infraction_penalty``: intersection infractions
+  (:mod:`envs.infractions`).
+* ``driving_score``: the CARLA Leaderboard's form, route_progress x
+  infraction_penalty (collisions 0.50 pedestrian / 0.60 vehicle, red light 0.70,
+  stop sign 0.80 per infraction), in [0, 1].
+
+Every metric, with its units and thresholds, is defined on
+``docs/closed_loop_metrics.md``.
 """
 
 from __future__ import annotations
@@ -40,6 +49,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from envs import infractions as I
 from envs.episode import EpisodeLog
 from envs.geometry import box_corners, boxes_overlap_pairs
 
@@ -302,6 +312,11 @@ def score(log: EpisodeLog) -> float:
     return float(mult * sum(w[k] * parts[k] for k in w) / sum(w.values()))
 
 
+def driving_score(log: EpisodeLog) -> float:
+    """CARLA Leaderboard driving score of one route: completion x infraction penalty."""
+    return float(route_progress(log) * I.infraction_penalty(log))
+
+
 METRICS: dict[str, Callable[[EpisodeLog], float | None]] = {
     "collision": collision,
     "at_fault_collision": at_fault_collision,
@@ -314,6 +329,8 @@ METRICS: dict[str, Callable[[EpisodeLog], float | None]] = {
     "comfort": comfort,
     "speed_limit_compliance": speed_limit_compliance,
     "score": score,
+    **I.INFRACTIONS,
+    "driving_score": driving_score,
 }
 """Registered episode metrics; add your own with :func:`register_metric`."""
 
@@ -325,6 +342,11 @@ def register_metric(name: str, fn: Callable[[EpisodeLog], float | None]) -> None
 
 
 def get_metric(name: str) -> Callable[[EpisodeLog], float | None]:
+    """The registered metric ``name``.
+
+    Raises:
+        KeyError: an unknown name (the message lists the known ones).
+    """
     if name not in METRICS:
         raise KeyError(f"unknown metric {name!r}; known: {sorted(METRICS)}")
     return METRICS[name]

@@ -5,7 +5,12 @@ types its config names. All positions and velocities are in the **ego frame** at
 the observation time: origin at the ego's box centre, +x along its heading, +y to
 its left; metres, m/s, float32.
 
-``kinematics`` (always useful, cheap):
+``kinematics`` (always useful, cheap). Every entry has finite bounds (the
+``Box`` limits, in the units of the table); values outside them are clipped:
+speeds to ``MAX_SPEED_MPS`` (70 m/s), the ego's acceleration to
+``MAX_ABS_ACCEL_MPS2`` (15 m/s^2), sizes to 25 x 5 m, route distances to
+``MAX_ROUTE_DIST_M`` (1000 m), agent positions to ``obs_range_m`` and path
+points to ``path_spacing_m * path_points + obs_range_m``:
 
 ======== ============ =========================================================
 key      shape        contents
@@ -14,7 +19,9 @@ ego      (10,)        speed m/s, acceleration m/s^2, length m, width m, lane
                       speed limit m/s, distance to the junction entry m (negative
                       once past it), distance to the junction exit m, distance to
                       the goal m, next signal state (0 none/green, 0.5 yellow,
-                      1 red), distance to that signal m (``SIGNAL_RANGE_M`` if none)
+                      1 red, or a stop sign the ego has not yet stopped at),
+                      distance from the ego's front to that signal's stop line m
+                      (``SIGNAL_RANGE_M`` if none)
 agents   (N, 10)      nearest N agents within ``obs_range_m``, nearest first:
                       present (0/1), x m, y m, vx m/s, vy m/s, cos and sin of the
                       heading relative to the ego, length m, width m, vulnerable
@@ -66,7 +73,16 @@ AGENT_FEATURES = (
     "vulnerable",
 )
 SIGNAL_RANGE_M = 100.0
-"""Signals farther ahead than this are not reported (m)."""
+"""Signals (and stop lines) farther ahead than this are not reported (m)."""
+MAX_SPEED_MPS = 70.0
+"""Bound of speeds and velocity components in the observation (m/s)."""
+MAX_ABS_ACCEL_MPS2 = 15.0
+"""Bound of the ego's measured acceleration in the observation (m/s^2)."""
+MAX_LENGTH_M = 25.0
+MAX_WIDTH_M = 5.0
+"""Bounds of agent sizes in the observation (m)."""
+MAX_ROUTE_DIST_M = 1000.0
+"""Bound of the along-route distances (entry, exit, goal) in the observation (m)."""
 
 
 @dataclass(frozen=True)
@@ -127,13 +143,49 @@ class Kinematics(ObservationType):
 
     name = "kinematics"
 
+    def __init__(self, config: IntersectionConfig) -> None:
+        super().__init__(config)
+        c = config
+        v, d = MAX_SPEED_MPS, MAX_ROUTE_DIST_M
+        # (low, high) per feature, in the order of EGO_FEATURES / AGENT_FEATURES.
+        ego = [
+            (0.0, max(c.ego_max_speed_mps, v)),
+            (-MAX_ABS_ACCEL_MPS2, MAX_ABS_ACCEL_MPS2),
+            (0.0, MAX_LENGTH_M),
+            (0.0, MAX_WIDTH_M),
+            (0.0, v),
+            (-d, d),
+            (-d, d),
+            (-d, d),
+            (0.0, 1.0),
+            (0.0, SIGNAL_RANGE_M),
+        ]
+        r = c.obs_range_m
+        agent = [
+            (0.0, 1.0),
+            (-r, r),
+            (-r, r),
+            (-v, v),
+            (-v, v),
+            (-1.0, 1.0),
+            (-1.0, 1.0),
+            (0.0, MAX_LENGTH_M),
+            (0.0, MAX_WIDTH_M),
+            (0.0, 1.0),
+        ]
+        self._ego_lo, self._ego_hi = (np.array(x, np.float32) for x in zip(*ego, strict=True))
+        lo, hi = (np.array(x, np.float32) for x in zip(*agent, strict=True))
+        self._agent_lo = np.broadcast_to(lo, (c.max_agents, len(AGENT_FEATURES))).copy()
+        self._agent_hi = np.broadcast_to(hi, (c.max_agents, len(AGENT_FEATURES))).copy()
+        self._path_reach_m = np.float32(c.path_spacing_m * c.path_points + c.obs_range_m)
+
     def spaces(self) -> dict[str, spaces.Space]:
         c = self.config
-        box = lambda *shape: spaces.Box(-np.inf, np.inf, shape=shape, dtype=np.float32)  # noqa: E731
+        p = float(self._path_reach_m)
         return {
-            "ego": box(len(EGO_FEATURES)),
-            "agents": box(c.max_agents, len(AGENT_FEATURES)),
-            "path": box(c.path_points, 2),
+            "ego": spaces.Box(self._ego_lo, self._ego_hi, dtype=np.float32),
+            "agents": spaces.Box(self._agent_lo, self._agent_hi, dtype=np.float32),
+            "path": spaces.Box(-p, p, shape=(c.path_points, 2), dtype=np.float32),
         }
 
     def observe(
@@ -171,7 +223,12 @@ class Kinematics(ObservationType):
             tab[:k, 9] = (cls == VULNERABLE[0]) | (cls == VULNERABLE[1])
         s = ego.s_m + c.path_spacing_m * np.arange(c.path_points)
         path = apply(t, ego.path.point_at(s)).astype(np.float32)
-        return {"ego": ego_vec, "agents": tab, "path": path}
+        p = self._path_reach_m
+        return {
+            "ego": np.clip(ego_vec, self._ego_lo, self._ego_hi),
+            "agents": np.clip(tab, self._agent_lo, self._agent_hi),
+            "path": np.clip(path, -p, p),
+        }
 
 
 class Bev(ObservationType):

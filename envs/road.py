@@ -337,6 +337,19 @@ class RoadMap:
     def lane_width_m(self, lane_id: str) -> float:
         return self._lane_width.get(lane_id, 3.2)
 
+    def lane_heading_rad(self, lane_id: str, xy_m: np.ndarray) -> float | None:
+        """Direction (rad, CCW from +x) of lane ``lane_id`` at the point nearest to
+        ``xy_m``; None for a lane the net does not list."""
+        shape = self._lane_shape.get(lane_id)
+        if shape is None or len(shape) < 2:
+            return None
+        d = np.diff(shape, axis=0)  # (S, 2)
+        rel = np.asarray(xy_m, np.float64)[:2] - shape[:-1]  # (S, 2)
+        ll = np.maximum(np.einsum("sk,sk->s", d, d), 1e-12)
+        t = np.clip(np.einsum("sk,sk->s", rel, d) / ll, 0.0, 1.0)
+        k = int(np.argmin(np.sum((rel - t[:, None] * d) ** 2, axis=1)))
+        return float(math.atan2(d[k, 1], d[k, 0]))
+
 
 # ---------------------------------------------------------------------- drivable area
 @dataclass(frozen=True)

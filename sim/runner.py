@@ -1,7 +1,13 @@
-"""The one module that talks to SUMO (libsumo in-process, or traci + sumo-gui).
+"""The one module that talks to SUMO (libsumo in-process, or traci over a socket).
 
 libsumo runs in the calling process and allows a single simulation per process;
-:class:`SumoSimulation` guards that with a clear error. Each step returns a
+:class:`SumoSimulation` guards that with a clear error. ``backend="auto"`` takes
+libsumo when no libsumo simulation runs in the process and otherwise starts SUMO
+as a child process driven through a labelled traci connection (slower, but any
+number of them can run side by side); ``backend="traci"`` always does, and the GUI
+(``sumo-gui``) always runs through traci. SUMO's binaries come from the
+eclipse-sumo wheel (:func:`scenarios.build.sumo_binary`, ``sumo.SUMO_HOME``),
+never from a system install. Each step returns a
 :class:`FrameState` built from subscriptions (one bulk call per domain per step,
 no per-vehicle getters in the loop), with positions already converted by
 :mod:`sim.conventions` to box centres and yaw in radians.
@@ -9,6 +15,7 @@ no per-vehicle getters in the loop), with positions already converted by
 
 from __future__ import annotations
 
+import itertools
 import logging
 import os
 import threading
@@ -30,6 +37,10 @@ log = logging.getLogger(__name__)
 
 _LOCK = threading.Lock()
 _ACTIVE: SumoSimulation | None = None
+_LABELS = itertools.count()
+BACKENDS = ("libsumo", "traci", "auto")
+"""``libsumo``: in-process, one per process (fastest); ``traci``: a SUMO child process
+over a labelled socket connection; ``auto``: libsumo if free, else traci."""
 
 
 class SumoError(RuntimeError):
@@ -104,6 +115,7 @@ class SumoSimulation:
         step_length_s: simulation step (0.1 s = 10 Hz, as HID).
         extra_args: further SUMO command-line options.
         begin_s: simulation begin time.
+        backend: one of :data:`BACKENDS`; :attr:`backend_used` says which one runs.
     """
 
     sumocfg: Path
@@ -112,6 +124,9 @@ class SumoSimulation:
     step_length_s: float = DT_S
     extra_args: tuple[str, ...] = ()
     begin_s: float = 0.0
+    backend: str = "libsumo"
+    backend_used: str = field(default="", init=False)
+    label: str = field(default="", init=False)
     _api: object = field(default=None, init=False, repr=False)
     _tc: object = field(default=None, init=False, repr=False)
     _static: dict[str, AgentStatic] = field(default_factory=dict, init=False, repr=False)
@@ -145,27 +160,42 @@ class SumoSimulation:
             "true",
             *self.extra_args,
         ]
-        if self.gui:
-            import traci
-
-            api = traci
-        else:
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend={self.backend!r}: expected one of {list(BACKENDS)}")
+        use_traci = self.gui or self.backend == "traci"
+        if not use_traci:
             with _LOCK:
                 if _ACTIVE is not None:
-                    raise SimulationAlreadyRunning(
-                        "libsumo runs one simulation per process and one is already running "
-                        f"({_ACTIVE.sumocfg}); close it first, or use one process per "
-                        "simulation (e.g. gymnasium.make_vec(..., vectorization_mode='async'))"
-                    )
-                _ACTIVE = self
+                    if self.backend == "libsumo":
+                        raise SimulationAlreadyRunning(
+                            "libsumo runs one simulation per process and one is already "
+                            f"running ({_ACTIVE.sumocfg}); close it first, use backend='auto' "
+                            "or 'traci', or use one process per simulation (e.g. "
+                            "gymnasium.make_vec(..., vectorization_mode='async'))"
+                        )
+                    use_traci = True
+                else:
+                    _ACTIVE = self
+        if use_traci:
+            import traci
+
+            self.label = f"drogon-sim-{os.getpid()}-{next(_LABELS)}"
+            try:
+                traci.start(cmd, label=self.label, doSwitch=False)
+                api = traci.getConnection(self.label)
+            except Exception as exc:  # traci raises FatalTraCIError, OSError, ...
+                raise SumoError(f"SUMO (traci) failed to start with {sumocfg}: {exc}") from exc
+            self.backend_used = "traci"
+        else:
             import libsumo
 
             api = libsumo
-        try:
-            api.start(cmd)
-        except Exception as exc:  # libsumo raises its own error types
-            self._release()
-            raise SumoError(f"SUMO failed to start with {sumocfg}: {exc}") from exc
+            try:
+                api.start(cmd)
+            except Exception as exc:  # libsumo raises its own error types
+                self._release()
+                raise SumoError(f"SUMO failed to start with {sumocfg}: {exc}") from exc
+            self.backend_used = "libsumo"
         self._api = api
         api.simulation.subscribe(
             [
@@ -194,8 +224,7 @@ class SumoSimulation:
                 api.close()
             except Exception as exc:  # noqa: BLE001 - closing must not raise twice
                 log.warning("SUMO close raised: %s", exc)
-        if not self.gui:
-            self._release()
+        self._release()
 
     def __enter__(self) -> SumoSimulation:
         return self.start() if self._api is None else self

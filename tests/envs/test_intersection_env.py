@@ -1,4 +1,4 @@
-"""The SUMO env: check_env, determinism, termination, bad actions, one env per process."""
+"""The SUMO env: check_env, determinism, termination, bad actions, several envs per process."""
 
 from __future__ import annotations
 
@@ -14,13 +14,31 @@ pytestmark = pytest.mark.sumo
 
 
 @pytest.mark.parametrize("env_id", sorted(envs.ENV_IDS))
-def test_check_env(make_env, env_id):
+def test_check_env_without_warnings(make_env, env_id):
+    import warnings
+
     from gymnasium.utils.env_checker import check_env
 
-    env = make_env(env_id)
-    # The render check builds a second env while this one runs, which libsumo forbids
-    # (one simulation per process); rendering is tested on its own below.
-    check_env(env.unwrapped, skip_render_check=True)
+    # Normalized actions, finite observation bounds: gymnasium has nothing to warn
+    # about. The render check builds a second env while this one runs; it gets a
+    # traci connection of its own.
+    env = make_env(env_id, normalize_actions=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
+    space = env.observation_space
+    for key in ("ego", "agents", "path"):
+        assert np.isfinite(space[key].low).all() and np.isfinite(space[key].high).all()
+
+
+def test_normalized_actions_map_to_the_bounds(make_env):
+    env = make_env(normalize_actions=True)
+    at = env.unwrapped.action_type
+    assert at.command(np.array([1.0]), 0.0).accel_mps2 == pytest.approx(3.0)
+    assert at.command(np.array([-1.0]), 0.0).accel_mps2 == pytest.approx(-8.0)
+    assert at.command(np.array([0.0]), 0.0).accel_mps2 == 0.0
+    c = at.command(np.array([2.0]), 0.0)
+    assert c.accel_mps2 == pytest.approx(3.0) and c.clipped
 
 
 def test_seeded_reset_is_deterministic(make_env):
@@ -115,16 +133,56 @@ def test_steering_off_road_terminates(make_env):
     assert info["metrics"]["drivable_area_compliance"] == 0.0 or info["termination"] == "collision"
 
 
-def test_second_env_in_process_errors_and_close_twice(make_env):
+def test_two_envs_step_side_by_side(make_env):
+    a = make_env()
+    b = make_env()
+    oa, _ = a.reset(seed=1)
+    ob, _ = b.reset(seed=1)
+    assert a.unwrapped.sim.backend_used == "libsumo"
+    assert b.unwrapped.sim.backend_used == "traci" and b.unwrapped.sim.label
+    for k in oa:  # the same seed gives the same episode on either backend
+        np.testing.assert_allclose(oa[k], ob[k], atol=1e-4)
+    for _ in range(20):
+        ra = a.step(np.array([0.5], np.float32))
+        rb = b.step(np.array([0.5], np.float32))
+        np.testing.assert_allclose(ra[0]["ego"], rb[0]["ego"], atol=1e-4)
+        assert ra[2:4] == rb[2:4]
+        if ra[2] or ra[3]:
+            break
+    a.close()
+    a.close()
+    b.reset(seed=2)  # the traci env lives on after the libsumo one closed
+    b.close()
+    b.close()
+
+
+def test_libsumo_backend_refuses_a_second_env(make_env):
     a = make_env()
     a.reset(seed=1)
-    b = make_env()
-    with pytest.raises(EnvError, match="make_vec"):
+    b = make_env(sumo_backend="libsumo")
+    with pytest.raises(EnvError, match="sumo_backend='auto'"):
         b.reset(seed=1)
     a.close()
-    a.close()
     b.reset(seed=1)  # the first one released libsumo
-    b.close()
+    assert b.unwrapped.sim.backend_used == "libsumo"
+
+
+def test_sumo_failure_mid_episode_ends_it_with_a_reason(make_env):
+    from sim.runner import SumoError
+
+    env = make_env()
+    env.reset(seed=4)
+    sim = env.unwrapped.sim
+
+    def broken_step():
+        raise SumoError("SUMO step failed at t=1.0 s: connection closed")
+
+    sim.step = broken_step
+    _, _, term, trunc, info = env.step(np.array([0.0], np.float32))
+    assert term and not trunc and info["termination"] == "sumo_error"
+    assert "connection closed" in info["error"] and env.unwrapped.sim is None
+    obs, _ = env.reset()  # a fresh SUMO
+    assert env.unwrapped.sim is not sim and env.observation_space.contains(obs)
 
 
 def test_render_rgb_array(scenario_dir):
