@@ -35,8 +35,19 @@ TABLE_COLUMNS = (
     ("min_ttc_s", "min TTC s (median)", "{:.2f}"),
     ("drivable_area_compliance", "drivable", "{:.1%}"),
     ("comfort", "comfort", "{:.1%}"),
+    ("red_light", "red lights /ep", "{:.3f}"),
+    ("stop_sign", "stop signs /ep", "{:.3f}"),
+    ("junction_blocking", "blocking /ep", "{:.3f}"),
+    ("wrong_way", "wrong way", "{:.1%}"),
     ("score", "score", "{:.3f}"),
+    ("driving_score", "driving score", "{:.3f}"),
 )
+"""Suite table columns: (metric, header, format). ``score`` is nuPlan-like,
+``driving_score`` the CARLA Leaderboard's form (``docs/closed_loop_metrics.md``)."""
+
+
+FAILED_TERMINATIONS = ("sumo_error", "reset_error")
+"""Terminations of episodes SUMO failed in (counted as ``failed_episodes``)."""
 
 
 class SuiteError(ValueError):
@@ -169,12 +180,54 @@ def _predictor_for(name: str, cfg: SuiteConfig):
     return cache[name]
 
 
+def _failed_row(task: Task, t0: float, reason: str, exc: Exception) -> dict:
+    """The row of an episode SUMO could not run: every metric None, the reason named."""
+    if "env" in _WORKER:  # start the next episode on a fresh env
+        try:
+            _WORKER.pop("env").close()
+        except Exception:  # noqa: BLE001 - the env is broken already
+            pass
+        _WORKER.pop("env_key", None)
+    log.warning("episode %s/%d of %s failed: %s", task.scenario, task.episode, task.planner, exc)
+    return {
+        "planner": task.planner,
+        "predictor": task.predictor,
+        "scenario": task.scenario,
+        "episode": task.episode,
+        "seed": task.seed,
+        "route": [],
+        "termination": reason,
+        "error": f"{type(exc).__name__}: {exc}",
+        "sim_s": 0.0,
+        "steps": 0,
+        "wall_s": round(time.perf_counter() - t0, 3),
+        **{m: None for m in M.METRICS},
+    }
+
+
 def run_task(task: Task, cfg: SuiteConfig) -> dict:
-    """Run one episode; returns its row (task fields, metrics, wall time)."""
+    """Run one episode; returns its row (task fields, metrics, wall time).
+
+    A SUMO failure ends the episode: mid-episode the env terminates it with
+    ``termination="sumo_error"`` (metrics of the part driven, ``error`` set); at
+    reset (SUMO would not start, the ego found no room) the row has
+    ``termination="reset_error"``, ``error`` and no metrics. The suite goes on.
+    """
+    from envs.ego import EgoInsertionError
+    from envs.intersection_env import EnvError
+    from sim.runner import SumoError
+
+    t0 = time.perf_counter()
+    try:
+        return _run_task(task, cfg, t0)
+    except (SumoError, EnvError, EgoInsertionError) as exc:
+        return _failed_row(task, t0, "reset_error", exc)
+
+
+def _run_task(task: Task, cfg: SuiteConfig, t0: float) -> dict:
     from envs.planners import make_planner
     from envs.wrappers import PredictionObservation
 
-    t0 = time.perf_counter()
     base = _env_for(task, cfg)
     env = PredictionObservation(
         base,
@@ -209,6 +262,8 @@ def run_task(task: Task, cfg: SuiteConfig) -> dict:
         "wall_s": round(time.perf_counter() - t0, 3),
         **info["metrics"],
     }
+    if info.get("error"):
+        row["error"] = info["error"]
     if task.video and cfg.video_dir:
         row["video"] = str(
             write_video(
@@ -366,8 +421,12 @@ def _run_ray(tasks, cfg, roots, workers, address, got) -> None:
 def summarize(rows: list[dict], by_scenario: bool = False) -> list[dict]:
     """Aggregate rows per (planner, predictor) (and scenario): :func:`envs.metrics.aggregate`."""
     groups: dict[tuple, list[dict]] = {}
+
+    def _key(r: dict) -> tuple:
+        return (r["planner"], r["predictor"]) + ((r["scenario"],) if by_scenario else ())
+
     for r in rows:
-        k = (r["planner"], r["predictor"]) + ((r["scenario"],) if by_scenario else ())
+        k = _key(r)
         groups.setdefault(k, []).append({m: r.get(m) for m in M.METRICS})
     out = []
     for k, g in groups.items():
@@ -375,6 +434,9 @@ def summarize(rows: list[dict], by_scenario: bool = False) -> list[dict]:
         if by_scenario:
             d["scenario"] = k[2]
         d.update(M.aggregate(g))
+        d["failed_episodes"] = float(
+            sum(r.get("termination") in FAILED_TERMINATIONS for r in rows if _key(r) == k)
+        )
         out.append(d)
     return out
 

@@ -87,3 +87,44 @@ def test_cli_local_workers_match_one_process(scenario_dir, tmp_path):
     ]
     assert list((tmp_path / "vid").iterdir())
     assert (tmp_path / "suite.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.sumo
+def test_sumo_failures_end_their_episode_and_the_suite_goes_on(scenario_dir, monkeypatch):
+    from sim.runner import SumoError, SumoSimulation
+
+    real_start, real_step = SumoSimulation.start, SumoSimulation.step
+    calls = {"start": 0, "step": 0}
+
+    def start(self):
+        calls["start"] += 1
+        if calls["start"] == 1:
+            raise SumoError("SUMO failed to start: injected")
+        return real_start(self)
+
+    def start_counting(self):
+        calls["step"] = 0
+        return start(self)
+
+    def step(self):
+        calls["step"] += 1
+        if calls["start"] == 2 and calls["step"] == 30:  # the second episode, after warm-up
+            raise SumoError("SUMO step failed: injected")
+        return real_step(self)
+
+    monkeypatch.setattr(SumoSimulation, "start", start_counting)
+    monkeypatch.setattr(SumoSimulation, "step", step)
+    cfg = SuiteConfig(
+        planners=("idm",),
+        predictors=("none",),
+        scenarios=(scenario_dir,),
+        episodes=3,
+        env={"warmup_s": (4.0, 6.0), "time_limit_s": 4.0},
+    )
+    out = run_suite(cfg)
+    terms = [r["termination"] for r in out["rows"]]
+    assert terms[0] == "reset_error" and "injected" in out["rows"][0]["error"]
+    assert terms[1] == "sumo_error" and "injected" in out["rows"][1]["error"]
+    assert terms[2] not in ("reset_error", "sumo_error")
+    assert out["rows"][0]["collision"] is None and out["table"][0]["failed_episodes"] == 2.0
+    assert "driving score" in markdown_table(out["table"])
