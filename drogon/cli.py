@@ -267,8 +267,16 @@ def evaluate_cmd(
     if split != "all":
         idx = split_indices(samples, seed_split, fractions)[split]
         if not idx:
+            from drogon.splits import scenario_of
+
+            n_scen = len({scenario_of(samples, i) for i in range(len(samples))})
+            where = f" ({n_scen} intersection(s))"
             raise click.ClickException(
-                f"the {split} split of {data} is empty (split seed {seed_split})"
+                f"the {split} split of {data}{where} is empty (split seed {seed_split}, "
+                f"fractions {tuple(fractions)}): the by-intersection split keeps whole "
+                "intersections apart, so a dataset with few of them can leave a split "
+                "empty; pass --split all to evaluate on every sample of a held-out dataset, "
+                "or --split-seed to draw another split"
             )
         samples = SubsetSequence(samples, idx)
     if max_samples is not None and max_samples < len(samples):

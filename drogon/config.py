@@ -99,6 +99,14 @@ class DrogonConfig:
             through a small per-cell MLP added to the logits at the output grid.
             Not in the paper: it lets a coarse grid place the near-future maxima
             to a fraction of a cell (without it the 0.5-1 s error stays near a cell).
+        offset_head: give every heatmap cell a regressed sub-cell offset (two more
+            decoder output channels per step, CenterNet-style) and read each point
+            as the arg-max cell's centre plus its offset, instead of the parabola
+            through the arg-max's neighbours. With ``kinematic_context`` the offset
+            also gets a per-cell MLP of the cell's offset from the constant-velocity
+            point, so the coarse grid no longer floors the error at a fraction of a
+            cell. False: the paper-literal read-out.
+        offset_max_cells: bound of the offset (``offset_max_cells * tanh``), cells.
         heatmap_sigma_m: std of the Gaussian target heatmaps, metres.
         num_goals: G: 5 zones (DROGON) or 25 grid cells (DROGON-E).
         use_intention: Stage 2 and intention conditioning (False: w/o Intention,
@@ -122,6 +130,8 @@ class DrogonConfig:
             not collapse onto the prior (it does within ~100 steps without: the
             goal one-hot already tells the decoder most of the future, and then
             Best-K samples are all alike). 0 = the plain KL.
+        offset_weight: weight of the offset regression (smooth L1 in cells, over the
+            ground-truth cell and its 8 neighbours).
         epsilon_b: threshold of B(.) relative to each heatmap's peak.
         penetration_sharpness: slope of the sigmoid standing in for the step in B.
         teacher_forcing: condition the decoder on the ground-truth intention while
@@ -199,6 +209,8 @@ class DrogonConfig:
     skip_channels: int = 6
     decoder_uses_f: bool = True
     kinematic_context: bool = True
+    offset_head: bool = True
+    offset_max_cells: float = 1.5
     heatmap_sigma_m: float = 2.0
     num_goals: int = 5
     # variant flags
@@ -214,6 +226,7 @@ class DrogonConfig:
     mu: float = 0.01
     kl_weight: float = 1.0
     kl_free_bits: float = 0.1
+    offset_weight: float = 1.0
     epsilon_b: float = 0.1
     penetration_sharpness: float = 50.0
     teacher_forcing: bool = True
@@ -398,7 +411,11 @@ CONFIGS: dict[str, DrogonConfig] = {"small": SMALL, "paper": PAPER}
 
 # fields added after checkpoints were first written, with the value that rebuilds
 # those older checkpoints' architecture when the field is missing
-LEGACY_DEFAULTS: dict[str, Any] = {"kinematic_context": False, "conv3d_time_stride": 1}
+LEGACY_DEFAULTS: dict[str, Any] = {
+    "kinematic_context": False,
+    "conv3d_time_stride": 1,
+    "offset_head": False,
+}
 
 # human-readable method names used in the result tables
 VARIANT_TITLES: dict[str, str] = {

@@ -141,12 +141,16 @@ def evaluate(
     if len(set(names)) != len(names):
         raise ValueError(f"method names must be unique, got {names}")
     acc = {m.name: TrajectoryAccumulator(dt_s, HORIZONS_S) for m in methods}
+    by: dict[str, dict[str, dict[str, TrajectoryAccumulator]]] = {
+        m.name: {kind: {} for kind in BREAKDOWNS} for m in methods
+    }
     order = range(0, len(samples), batch_size)
     for start in tqdm(order, disable=not progress, desc="evaluate", unit="batch"):
         scenes = [samples[i] for i in range(start, min(start + batch_size, len(samples)))]
+        groups = [breakdown_labels(s, dt_s) for s in scenes]
         for m in methods:
             preds = m.run(scenes)
-            for s, p in zip(scenes, preds, strict=True):
+            for s, p, grp in zip(scenes, preds, groups, strict=True):
                 ok = p.valid & np.asarray(s.past_valid, bool)[:, -1]
                 if agents == "in-grid":
                     ok &= in_grid(s, half_extent_m)
@@ -155,13 +159,23 @@ def evaluate(
                 intention = labels = None
                 if m.labels is not None:
                     intention, labels = p.intention[ok], m.labels(s)[ok]
-                acc[m.name].add(
-                    p.trajectories_m[ok],
-                    np.asarray(s.future_xy_m)[ok],
-                    np.asarray(s.future_valid, bool)[ok],
-                    intention,
-                    labels,
-                )
+                traj, fut = p.trajectories_m[ok], np.asarray(s.future_xy_m)[ok]
+                fv = np.asarray(s.future_valid, bool)[ok]
+                acc[m.name].add(traj, fut, fv, intention, labels)
+                for kind, names in grp.items():
+                    names = names[ok]
+                    for value in np.unique(names):
+                        sel = names == value
+                        sub = by[m.name][kind].setdefault(
+                            str(value), TrajectoryAccumulator(dt_s, HORIZONS_S)
+                        )
+                        sub.add(
+                            traj[sel],
+                            fut[sel],
+                            fv[sel],
+                            None if intention is None else intention[sel],
+                            None if labels is None else labels[sel],
+                        )
     results = {}
     for m in methods:
         results[m.name] = {
@@ -169,8 +183,42 @@ def evaluate(
             "k": m.k,
             "agents": agents,
             **acc[m.name].result(),
+            "by": {
+                kind: {v: a.result() for v, a in sorted(groups.items(), key=_group_order)}
+                for kind, groups in by[m.name].items()
+            },
         }
     return results
+
+
+BREAKDOWNS = ("maneuver", "class", "zone")
+"""Ways every table is broken down: ground-truth maneuver (:mod:`drogon.maneuvers`),
+agent class (:class:`sim.conventions.AgentClass`) and intention zone label."""
+
+
+def breakdown_labels(sample: SceneSample, dt_s: float = 0.1) -> dict[str, np.ndarray]:
+    """``{kind: (N,) names}`` for every :data:`BREAKDOWNS` kind of one sample's agents."""
+    from drogon.maneuvers import classify
+    from sim.conventions import AgentClass
+
+    n = len(np.asarray(sample.zone))
+    maneuver = classify(
+        sample.past_xy_m, sample.past_valid, sample.future_xy_m, sample.future_valid, dt_s
+    )
+    cls = np.asarray(sample.agent_class, np.int64)
+    names = {int(c): c.name.lower() for c in AgentClass}
+    agent_class = np.array([names.get(int(c), "unknown") for c in cls], dtype=object)
+    zone = np.asarray(sample.zone, np.int64)
+    zone_name = np.array([f"zone {z}" if z >= 0 else "unknown" for z in zone], dtype=object)
+    assert len(maneuver) == len(agent_class) == len(zone_name) == n
+    return {"maneuver": maneuver, "class": agent_class, "zone": zone_name}
+
+
+def _group_order(item: tuple[str, object]) -> tuple[int, str]:
+    from drogon.maneuvers import MANEUVERS
+
+    name = item[0]
+    return (MANEUVERS.index(name) if name in MANEUVERS else len(MANEUVERS), name)
 
 
 def _cell(entry: dict, h: float) -> str:
@@ -206,4 +254,30 @@ def markdown_tables(results: dict, k: int = 20) -> str:
         which = rows[0][1].get("agents", "in-grid")
         lines.append(f"ADE / FDE in metres; {n} agents ({which}) at {HORIZONS_S[-1]:.1f} s.")
         lines.append("")
+    for kind in BREAKDOWNS:
+        lines += breakdown_table(results, kind)
     return "\n".join(lines)
+
+
+def breakdown_table(results: dict, kind: str, horizon_s: float | None = None) -> list[str]:
+    """Markdown lines: ADE / FDE at one horizon (default the last) per ``kind`` group."""
+    h = HORIZONS_S[-1] if horizon_s is None else horizon_s
+    key = horizon_key(h)
+    groups: list[str] = []
+    for e in results.values():
+        for g, r in e.get("by", {}).get(kind, {}).items():
+            if g not in groups and r["num_agents"].get(key):
+                groups.append(g)
+    if not groups:
+        return []
+    first = next(iter(results.values()))["by"][kind]
+    head = " | ".join(f"{g} ({first.get(g, {}).get('num_agents', {}).get(key, 0)})" for g in groups)
+    lines = [f"| By {kind}, {h:.1f} s | {head} |", "|---" * (len(groups) + 1) + "|"]
+    for name, e in results.items():
+        cells = []
+        for g in groups:
+            r = e.get("by", {}).get(kind, {}).get(g)
+            cells.append(_cell(r, h) if r else "-")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", f"ADE / FDE in metres at {h:.1f} s; agents per group in brackets.", ""]
+    return lines

@@ -164,3 +164,99 @@ def downsample_mask(mask: torch.Tensor, out_size_px: int) -> torch.Tensor:
     if factor == 1:
         return mask.float()
     return F.avg_pool2d(mask.float(), kernel_size=factor, stride=factor)
+
+
+# ----------------------------------------------------------------------------- offsets
+#
+# The offset read-out (``DrogonConfig.offset_head``): each cell carries a regressed
+# offset ``(dx, dy)`` in cells from its centre (+x right, +y up, as the local frame);
+# a point is the arg-max cell's centre plus that cell's offset. Offsets are trained
+# on the ground-truth cell and its neighbours (:func:`offset_loss`), so a read-out
+# one cell off the truth still lands on it.
+
+OFFSET_RADIUS = 1
+"""Offsets are trained on the ground-truth cell and its neighbours up to this many cells."""
+
+
+def argmax_offset(logits: torch.Tensor, offsets: torch.Tensor, res_m: float) -> torch.Tensor:
+    """Arg-max cell centre plus its regressed offset.
+
+    Args:
+        logits: ``(..., S, S)`` heatmap logits.
+        offsets: ``(..., 2, S, S)`` per-cell offsets in cells, (dx, dy).
+        res_m: cell size, metres.
+
+    Returns:
+        ``(..., 2)`` local-frame (x, y) metres; differentiable in ``offsets``.
+    """
+    *lead, s, _ = logits.shape
+    flat = logits.reshape(-1, s * s)  # (M, S*S)
+    idx = flat.max(dim=-1).indices  # (M,)
+    off = offsets.reshape(-1, 2, s * s)  # (M, 2, S*S)
+    picked = off.gather(2, idx[:, None, None].expand(-1, 2, 1))[..., 0]  # (M, 2)
+    row, col = idx // s, idx % s
+    half = 0.5 * s * res_m
+    x = (col.float() + 0.5 + picked[:, 0]) * res_m - half
+    y = half - (row.float() + 0.5 - picked[:, 1]) * res_m
+    return torch.stack([x, y], dim=-1).reshape(*lead, 2)
+
+
+def argmax_offset_phase(phase: torch.Tensor, off_phase: torch.Tensor, res_m: float) -> torch.Tensor:
+    """:func:`argmax_offset` of heatmaps and offsets in sub-pixel phase layout.
+
+    Args:
+        phase: ``(..., 2, 2, h, w)`` logits (fine cell ``(2a + i, 2b + j)`` at ``[..., i, j, a, b]``).
+        off_phase: ``(..., 2, 2, 2, h, w)`` offsets in cells, ``[..., d, i, j, a, b]``.
+        res_m: fine cell size, metres.
+
+    Returns:
+        ``(..., 2)``: the same values as :func:`argmax_offset` on the shuffled grids.
+    """
+    *lead, _, _, h, w = phase.shape
+    s = 2 * h
+    flat = phase.reshape(-1, 4 * h * w)  # (M, 4hw)
+    idx = flat.max(dim=-1).indices  # (M,) index into (i, j, a, b)
+    off = off_phase.reshape(-1, 2, 4 * h * w)  # (M, 2, 4hw)
+    picked = off.gather(2, idx[:, None, None].expand(-1, 2, 1))[..., 0]  # (M, 2)
+    ph, rem = idx // (h * w), idx % (h * w)
+    row = 2 * (rem // w) + ph // 2
+    col = 2 * (rem % w) + ph % 2
+    half = 0.5 * s * res_m
+    x = (col.float() + 0.5 + picked[:, 0]) * res_m - half
+    y = half - (row.float() + 0.5 - picked[:, 1]) * res_m
+    return torch.stack([x, y], dim=-1).reshape(*lead, 2)
+
+
+def offset_loss(
+    offsets: torch.Tensor, xy_m: torch.Tensor, valid: torch.Tensor, res_m: float
+) -> torch.Tensor:
+    """Smooth-L1 offset regression at the ground-truth cell and its neighbours.
+
+    Args:
+        offsets: ``(A, T, 2, S, S)`` predicted offsets, cells.
+        xy_m: ``(A, T, 2)`` ground-truth points, local frame.
+        valid: ``(A, T)`` steps with a point on the grid.
+        res_m: cell size, metres.
+
+    Returns:
+        ``(A,)`` mean over the agent's valid steps and in-grid neighbour cells of
+        the summed (dx, dy) smooth-L1 error, in cells (0 for an agent with none).
+    """
+    a, t, _, s, _ = offsets.shape
+    half = 0.5 * s * res_m
+    col = torch.floor((xy_m[..., 0] + half) / res_m).long()  # (A, T)
+    row = torch.floor((half - xy_m[..., 1]) / res_m).long()  # (A, T)
+    d = torch.arange(-OFFSET_RADIUS, OFFSET_RADIUS + 1, device=offsets.device)
+    rows = (row[..., None, None] + d[:, None]).expand(a, t, len(d), len(d))  # (A, T, n, n)
+    cols = (col[..., None, None] + d[None, :]).expand(a, t, len(d), len(d))  # (A, T, n, n)
+    ok = (rows >= 0) & (rows < s) & (cols >= 0) & (cols < s) & valid[..., None, None]
+    cx = (cols.float() + 0.5) * res_m - half
+    cy = half - (rows.float() + 0.5) * res_m
+    tgt = torch.stack(
+        [(xy_m[..., 0, None, None] - cx) / res_m, (xy_m[..., 1, None, None] - cy) / res_m], dim=2
+    )  # (A, T, 2, n, n)
+    idx = (rows.clamp(0, s - 1) * s + cols.clamp(0, s - 1)).flatten(2)  # (A, T, n*n)
+    pred = offsets.flatten(3).gather(3, idx[:, :, None].expand(-1, -1, 2, -1))  # (A, T, 2, n*n)
+    err = F.smooth_l1_loss(pred, tgt.flatten(3), reduction="none").sum(2)  # (A, T, n*n)
+    w = ok.flatten(2).float()
+    return (err * w).sum((1, 2)) / w.sum((1, 2)).clamp_min(1.0)

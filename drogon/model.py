@@ -11,7 +11,8 @@ Building blocks first, then the three stages, then the model:
 3. Behaviour reasoning (CVAE): c = q || onehot(g); encoder Q(z | H, c) over
    the ground-truth future heatmaps at training; z ~ N(0, I) at test; z is
    masked (element-wise) by a projection of F^k in both; a conv predictor turns
-   [z * P(F), c, F] into delta_out heatmaps; Y = sub-cell argmax of each.
+   [z * P(F), c, F] into delta_out heatmaps; Y = the arg-max of each, refined
+   below the cell by a regressed per-cell offset (``offset_head``) or a parabola.
 
 Documented choices the paper leaves open (see also ``drogon.config``):
 
@@ -43,8 +44,11 @@ from drogon import losses
 from drogon.batching import SceneBatch
 from drogon.config import DrogonConfig
 from drogon.heatmaps import (
+    argmax_offset,
+    argmax_offset_phase,
     cell_centres_m,
     downsample_mask,
+    offset_loss,
     subcell_argmax,
     subcell_argmax_phase,
     target_distributions,
@@ -320,23 +324,31 @@ class HeatmapDecoder(nn.Module):
         self.conv_ctx = nn.ModuleList(
             nn.Conv2d(2 + self.kin + cfg.skip_channels, c, 3, padding=1, bias=False) for c in chans
         )
+        # per output step: 1 logit, plus (dx, dy) offset channels with offset_head
+        self.per_step = 3 if cfg.offset_head else 1
         if cfg.kinematic_context:
             # per step, a per-cell MLP of the offset from the constant-velocity point
-            # (grouped 1x1 convs, one group per heatmap), added to the logits
+            # (grouped 1x1 convs, one group per heatmap), added to the logits (and
+            # to the raw offsets: a cell's offset to the CV point is a function of it)
+            p = self.per_step
             self.fine = nn.Sequential(
-                nn.Conv2d(2 * t, 8 * t, 1, groups=t), nn.ReLU(), nn.Conv2d(8 * t, t, 1, groups=t)
+                nn.Conv2d(2 * t, 8 * p * t, 1, groups=t),
+                nn.ReLU(),
+                nn.Conv2d(8 * p * t, p * t, 1, groups=t),
             )
         times = torch.arange(1, t + 1, dtype=torch.float32) * cfg.out_step * cfg.dt_s
         self.register_buffer("times_s", times, persistent=False)
-        outs = [*chans[1:], cfg.delta_out]
+        outs = [*chans[1:], self.per_step * cfg.delta_out]
         # the last layer has no bias: a constant per heatmap changes neither the
-        # spatial softmax nor the arg-max
+        # spatial softmax nor the arg-max (the offsets get theirs from ``offset_bias``)
         self.ups = nn.ModuleList(
             Pointwise(c, 4 * o, bias=i < len(chans) - 1)
             if cfg.dec_up_kernel == 1
             else nn.Conv2d(c, 4 * o, 3, padding=1, bias=i < len(chans) - 1)
             for i, (c, o) in enumerate(zip(chans, outs, strict=True))
         )
+        if cfg.offset_head:
+            self.offset_bias = nn.Parameter(torch.zeros(t, 2))
         self.levels = [self.s0 * 2**i for i in range(len(chans))]
 
     def scene_skips(self, scene_ctx: torch.Tensor) -> list[torch.Tensor]:
@@ -372,8 +384,8 @@ class HeatmapDecoder(nn.Module):
 
         Returns:
             ``(levels, fine)``: per level ``(A, C_i, r_i, r_i)``, and the
-            ``(A, T, 2, 2, S/2, S/2)`` phase-layout logit term (None without
-            ``kinematic_context``).
+            ``(A, P*T, 2, 2, S/2, S/2)`` phase-layout output term (P = 1 logit, or 3
+            with the offset channels; None without ``kinematic_context``).
         """
         out = []
         half = 0.5 * self.cfg.extent_m
@@ -387,18 +399,29 @@ class HeatmapDecoder(nn.Module):
         fine = None
         if self.kin:
             s = self.cfg.out_size_px
-            f = self.fine(self.kinematic_offsets(s, last_xy_m, vel_mps))  # (A, T, S, S)
-            a, t = f.shape[:2]
-            f = f.reshape(a, t, s // 2, 2, s // 2, 2).permute(0, 1, 3, 5, 2, 4)  # (A,T,2,2,h,w)
-            fine = f.contiguous()
+            f = self.fine(self.kinematic_offsets(s, last_xy_m, vel_mps))  # (A, P*T, S, S)
+            a, c = f.shape[:2]
+            f = f.reshape(a, c, s // 2, 2, s // 2, 2).permute(0, 1, 3, 5, 2, 4)  # (A,PT,2,2,h,w)
+            fine = self._channel_order(f.contiguous())
         return out, fine
+
+    def _channel_order(self, f: torch.Tensor) -> torch.Tensor:
+        """The grouped ``fine`` MLP emits per step ``[logit, dx, dy]``; reorder to the
+        output layout ``[T logits, then (T, 2) offsets]`` (no-op without offsets)."""
+        if self.per_step == 1:
+            return f
+        a, _, *rest = f.shape
+        t = self.cfg.delta_out
+        f = f.reshape(a, t, 3, *rest)  # (A, T, 3, 2, 2, h, w)
+        logit, off = f[:, :, 0], f[:, :, 1:]  # (A, T, 2, 2, h, w), (A, T, 2, 2, 2, h, w)
+        return torch.cat([logit, off.reshape(a, 2 * t, *rest)], dim=1)  # (A, 3T, 2, 2, h, w)
 
     def forward(
         self,
         u: torch.Tensor,
         context: tuple[list[torch.Tensor], torch.Tensor | None],
         per_agent: int,
-    ) -> torch.Tensor:
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Decode ``M = A * per_agent`` samples at once.
 
         Args:
@@ -408,7 +431,10 @@ class HeatmapDecoder(nn.Module):
             per_agent: samples per agent.
 
         Returns:
-            ``(M, T, 2, 2, S/2, S/2)`` heatmap logits in phase layout.
+            ``(logits, offsets)``: ``(M, T, 2, 2, S/2, S/2)`` heatmap logits and, with
+            ``offset_head``, ``(M, T, 2, 2, 2, S/2, S/2)`` offsets in cells
+            (``[..., d, i, j, a, b]``, bounded by ``offset_max_cells``), else None;
+            both in phase layout.
         """
         levels, fine = context
         m = len(u)
@@ -424,10 +450,18 @@ class HeatmapDecoder(nn.Module):
             if i < last:
                 x = F.relu_(F.pixel_shuffle(x, 2))  # (M, C_next, 2r, 2r)
         r = x.shape[-1]
-        x = x.reshape(a, per_agent, self.cfg.delta_out, 2, 2, r, r)  # (A, K, T, 2, 2, h, w)
+        t = self.cfg.delta_out
+        c = self.per_step * t
+        x = x.reshape(a, per_agent, c, 2, 2, r, r)  # (A, K, P*T, 2, 2, h, w)
         if fine is not None:
             x = x + fine[:, None] if torch.is_grad_enabled() else x.add_(fine[:, None])
-        return x.reshape(m, self.cfg.delta_out, 2, 2, r, r)  # (M, T, 2, 2, S/2, S/2)
+        x = x.reshape(m, c, 2, 2, r, r)  # (M, P*T, 2, 2, S/2, S/2)
+        if self.per_step == 1:
+            return x, None
+        raw = x[:, t:].reshape(m, t, 2, 2, 2, r, r)  # (M, T, d, 2, 2, h, w)
+        raw = raw + self.offset_bias[None, :, :, None, None, None, None]
+        offsets = self.cfg.offset_max_cells * torch.tanh(raw)
+        return x[:, :t], offsets
 
 
 def phase_to_grid(phase: torch.Tensor) -> torch.Tensor:
@@ -575,8 +609,16 @@ class Drogon(nn.Module):
         u = self.conditioning(q, feat, goal, z)  # (A, u_dim)
         skips = self.decoder.scene_skips(s1.scene_ctx)
         context = self.decoder.agent_context(ag.last_xy_m, ag.vel0_mps, skips, ag.scene)
-        logits = phase_to_grid(self.decoder(u, context, 1))  # (A, T, S, S)
-        y = subcell_argmax(logits, cfg.out_res_m)  # (A, T, 2)
+        phase, off_phase = self.decoder(u, context, 1)
+        logits = phase_to_grid(phase)  # (A, T, S, S)
+        if off_phase is not None:
+            offsets = phase_to_grid(off_phase)  # (A, T, 2, S, S)
+            y = argmax_offset(logits, offsets, cfg.out_res_m)  # (A, T, 2)
+            terms["offset"] = masked_mean(
+                offset_loss(offsets, gt, gt_valid, cfg.out_res_m), has_future
+            )
+        else:
+            y = subcell_argmax(logits, cfg.out_res_m)  # (A, T, 2)
         terms["recon"] = masked_mean(
             losses.heatmap_reconstruction(logits, target, gt_valid), has_future
         )
@@ -600,6 +642,7 @@ class Drogon(nn.Module):
             )
         total = terms["recon"] + zero
         total = total + cfg.kl_weight * terms.get("kl_free_bits", zero)
+        total = total + cfg.offset_weight * terms.get("offset", zero)
         total = total + terms.get("intention", zero)
         total = total + cfg.zeta * terms.get("penetration", zero)
         total = total + cfg.eta * terms.get("inconsistency", zero)
@@ -658,8 +701,11 @@ class Drogon(nn.Module):
             u = self.conditioning(q[agent_idx], feat[agent_idx], None, None)
         skips = self.decoder.scene_skips(s1.scene_ctx)
         context = self.decoder.agent_context(ag.last_xy_m, ag.vel0_mps, skips, ag.scene)
-        phase = self.decoder(u, context, kk)  # (A*kk, T, 2, 2, S/2, S/2)
-        y = subcell_argmax_phase(phase, cfg.out_res_m)  # (A*kk, T, 2)
+        phase, off_phase = self.decoder(u, context, kk)  # (A*kk, T, 2, 2, S/2, S/2)
+        if off_phase is not None:
+            y = argmax_offset_phase(phase, off_phase, cfg.out_res_m)  # (A*kk, T, 2)
+        else:
+            y = subcell_argmax_phase(phase, cfg.out_res_m)  # (A*kk, T, 2)
         traj = self.trajectories(y, ag.last_xy_m[agent_idx])  # (A*kk, delta, 2)
         traj = traj.reshape(a, kk, cfg.delta, 2)  # (A, kk, delta, 2)
         if kk != k:
