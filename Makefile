@@ -7,7 +7,7 @@ EXTRAS ?= dev
 OUT ?= demo_out
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test test-all lint format bench clean
+.PHONY: setup demo test test-all test-timing lint format bench docs docs-check clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m venv $(VENV)
@@ -26,6 +26,10 @@ test: setup
 test-all: setup
 	$(BIN)/pytest -q -n 2 $(PYTEST_ARGS)
 
+# wall-clock asserts (skipped by the other targets); meant for a quiet machine
+test-timing: setup
+	$(BIN)/pytest -q -n 1 -m timing $(PYTEST_ARGS)
+
 lint: setup
 	$(BIN)/ruff check scenarios sim drogon envs tests bench
 
@@ -34,6 +38,13 @@ format: setup
 
 bench: setup
 	$(BIN)/drogon-sim bench --out bench/results/bench.md --json bench/results/bench.json
+
+# README.md and docs/*.md tables from bench/results/*.json (bench/make_docs.py)
+docs: setup
+	$(BIN)/python bench/make_docs.py
+
+docs-check: setup
+	$(BIN)/python bench/make_docs.py --check
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -1,8 +1,23 @@
-"""Fixtures shared by every test package."""
+"""Fixtures and hooks shared by every test package."""
 
 from __future__ import annotations
 
 import pytest
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Skip ``timing`` tests (wall-clock asserts) unless ``-m`` names the marker.
+
+    A wall-clock assert depends on the machine and its load, so the default suite leaves
+    them out; ``pytest -m timing`` (``make test-timing``) runs them.
+    """
+    if "timing" in (config.getoption("markexpr", "") or ""):
+        return
+    skip = pytest.mark.skip(reason="wall-clock assert; run with -m timing (make test-timing)")
+    for item in items:
+        if "timing" in item.keywords:
+            item.add_marker(skip)
+
 
 TINY_OVERRIDES = {
     "grid_size_px": 80,

@@ -20,10 +20,17 @@ def batch(scenes):
     return collate_scenes(scenes[:3], targets_only=True)
 
 
-PLAIN = {"kinematic_context": False, "conv3d_time_stride": 1}  # the paper-literal decoder
+PLAIN = {
+    "kinematic_context": False,
+    "conv3d_time_stride": 1,
+    "offset_head": False,
+}  # the paper-literal decoder
+KINEMATIC = {"offset_head": False}  # kinematic context, parabola read-out
 
 
-@pytest.mark.parametrize("options", [PLAIN, {}], ids=["plain", "kinematic"])
+@pytest.mark.parametrize(
+    "options", [PLAIN, KINEMATIC, {}], ids=["plain", "kinematic", "kinematic-offset"]
+)
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_shapes_of_every_variant(variant, options, batch):
     torch.manual_seed(0)
@@ -39,6 +46,8 @@ def test_shapes_of_every_variant(variant, options, batch):
         assert out["goal_logits"].shape == (a, cfg.num_goals)
     if cfg.use_penalty:
         expect |= {"penetration", "inconsistency", "dispersion"}
+    if cfg.offset_head:
+        expect.add("offset")
     assert set(terms) == expect
     assert all(bool(torch.isfinite(v)) for v in terms.values())
     terms["total"].backward()
@@ -50,28 +59,64 @@ def test_shapes_of_every_variant(variant, options, batch):
     torch.testing.assert_close(pred["weights"].sum(-1), torch.ones(a))
 
 
+def single_mode_outputs(model: Drogon, batch) -> dict[str, torch.Tensor]:
+    """The continuous quantities behind ``predict(batch, mode="single")``.
+
+    An untrained model's heatmaps are nearly flat, so the arg-max that turns them into
+    trajectories flips on a last-bit difference between CPU kernels; tests compare these
+    instead: ``feat`` F ``(A, f)``, ``q`` ``(A, m)``, ``goal_logits`` ``(A, G)`` and the
+    decoder's ``phase`` logits ``(A, T, 2, 2, S/2, S/2)`` (and ``offsets`` where the model
+    regresses them) for z = 0 and goal 0 (a fixed goal: the arg-max of untrained goal
+    logits may flip the same way).
+    """
+    with torch.no_grad():
+        ag = model.gather_agents(batch)
+        s1, q, feat, goal_logits = model.encode(batch, ag)
+        goal = torch.zeros(len(q), dtype=torch.long) if model.cfg.use_intention else None
+        z = torch.zeros(len(q), model.cfg.z_dim) if model.cfg.use_intention else None
+        u = model.conditioning(q, feat, goal, z)
+        skips = model.decoder.scene_skips(s1.scene_ctx)
+        context = model.decoder.agent_context(ag.last_xy_m, ag.vel0_mps, skips, ag.scene)
+        decoded = model.decoder(u, context, 1)
+    # the decoder gives the logits, or (logits, offsets or None) with a per-cell offset head
+    phase, offsets = decoded if isinstance(decoded, tuple) else (decoded, None)
+    out = {"q": q, "feat": feat, "phase": phase}
+    if offsets is not None:
+        out["offsets"] = offsets
+    if goal_logits is not None:
+        out["goal_logits"] = goal_logits
+    return out
+
+
 def test_without_map_ignores_the_map(batch):
     torch.manual_seed(0)
     other = dataclasses.replace(batch, static_map=torch.rand_like(batch.static_map))
     wo = Drogon(make_config("small", "wo-map")).eval()
     assert not any("map_stem" in n for n, _ in wo.named_parameters())
-    a = wo.predict(batch, mode="single")["trajectories_m"]
-    torch.testing.assert_close(a, wo.predict(other, mode="single")["trajectories_m"])
+    a, b = single_mode_outputs(wo, batch), single_mode_outputs(wo, other)
+    for name in a:
+        torch.testing.assert_close(a[name], b[name], msg=name)
     full = Drogon(make_config("small", "drogon")).eval()
-    b = full.predict(batch, mode="single")["trajectories_m"]
-    assert not torch.allclose(b, full.predict(other, mode="single")["trajectories_m"])
+    a, b = single_mode_outputs(full, batch), single_mode_outputs(full, other)
+    assert (a["feat"] - b["feat"]).abs().max() > 1e-5  # the map reaches F ...
+    assert (a["phase"] - b["phase"]).abs().max() > 1e-5  # ... and the decoder (noise ~1e-7)
 
 
 @pytest.mark.parametrize("options", [PLAIN, {}], ids=["plain", "kinematic"])
 def test_stage1_shared_equals_per_agent(scenes, options):
+    """Stage 1 once per scene gives each agent the features and logits it gets alone."""
     torch.manual_seed(0)
     model = Drogon(make_config("small", "drogon", options)).eval()
     scene = scenes[0]
-    together = model.predict(collate_scenes([scene]), mode="single")["trajectories_m"]
+    together = single_mode_outputs(model, collate_scenes([scene]))
+    assert scene.num_agents > 1
     for k in range(scene.num_agents):
         one = scene.select_agents(slice(k, k + 1))
-        alone = model.predict(collate_scenes([one]), mode="single")["trajectories_m"]
-        torch.testing.assert_close(alone[0], together[k], atol=1e-4, rtol=1e-4)
+        alone = single_mode_outputs(model, collate_scenes([one]))
+        for name, value in alone.items():
+            torch.testing.assert_close(
+                value[0], together[name][k], atol=1e-4, rtol=1e-4, msg=f"agent {k}: {name}"
+            )
 
 
 def test_prob_k_allots_samples_by_intention(batch):
@@ -95,24 +140,34 @@ def test_prob_k_allots_samples_by_intention(batch):
     torch.testing.assert_close(single[:, 0], single[:, 2])
 
 
-@pytest.mark.parametrize("options", [PLAIN, {}], ids=["plain", "kinematic"])
-def test_tiny_batch_overfits(tiny, options):
+def train_tiny(tiny, options: dict, steps: int = 100) -> tuple[float, float, float]:
+    """``steps`` AdamW steps on two tiny scenes: (first loss, last loss, wall seconds)."""
     cfg_fn, scene = tiny
     torch.manual_seed(0)
     batch = collate_scenes([scene(0), scene(1)], targets_only=True)
     model = Drogon(cfg_fn(**options))
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
     start = time.perf_counter()
-    first = None
-    for _ in range(100):
+    losses = []
+    for _ in range(steps):
         _, terms = model(batch)
         opt.zero_grad()
         terms["total"].backward()
         opt.step()
-        first = float(terms["total"].detach()) if first is None else first
-    last = float(terms["total"].detach())
+        losses.append(float(terms["total"].detach()))
+    return losses[0], losses[-1], time.perf_counter() - start
+
+
+@pytest.mark.parametrize("options", [PLAIN, {}], ids=["plain", "kinematic"])
+def test_tiny_batch_overfits(tiny, options):
+    first, last, _ = train_tiny(tiny, options)
     assert last < 0.45 * first, (first, last)
-    assert time.perf_counter() - start < 30.0
+
+
+@pytest.mark.timing
+def test_tiny_batch_trains_quickly(tiny):
+    _, _, wall_s = train_tiny(tiny, {})
+    assert wall_s < 30.0, f"100 tiny training steps took {wall_s:.1f} s"
 
 
 def test_goal_cell_labels_scene_and_agent_anchor():

@@ -124,26 +124,30 @@ def test_quick_only_two_benchmarks(tmp_path) -> None:
     # Latency row: ratio is the loop's time over the shared one, goals <= 50 ms and >= 5x.
     assert inf["unit"] == "ms" and "16 agents K=20" in inf["measures"]
     assert inf["ratio"] == pytest.approx(inf["baseline_value"] / inf["value"])
-    assert inf["value"] > 0 and inf["baseline_value"] > inf["value"]
+    assert inf["value"] > 0 and inf["baseline_value"] > 0
     assert len(inf["runs"]) == 2
     assert inf["met"] is (inf["value"] <= 50.0 and inf["ratio"] >= 5.0)
     assert body[1][-1] == ("met" if inf["met"] else "missed")
     assert body[1][4] == f"{inf['ratio']:.2f}x"
 
 
-@pytest.mark.slow
-@pytest.mark.sumo
-def test_quick_run_of_every_benchmark(tmp_path) -> None:
-    """The CI smoke run: every benchmark at quick sizes, one row or more each, < 60 s."""
+def run_quick_bench(tmp_path) -> tuple[dict, str]:
+    """``drogon-sim bench --quick``: (the JSON, the printed output)."""
     js = tmp_path / "bench.json"
     r = CliRunner().invoke(main, ["bench", "--quick", "--json", str(js)])
     assert r.exit_code == 0, r.output
-    data = json.loads(js.read_text())
+    return json.loads(js.read_text()), r.output
+
+
+@pytest.mark.slow
+@pytest.mark.sumo
+def test_quick_run_of_every_benchmark(tmp_path) -> None:
+    """The CI smoke run: every benchmark at quick sizes, one row or more each."""
+    data, output = run_quick_bench(tmp_path)
     assert data["errors"] == {}
-    assert data["total_wall_s"] < 60.0
     benches = [row["bench"] for row in data["rows"]]
     assert sorted(set(benches), key=list(BENCHMARKS).index) == list(BENCHMARKS)
-    body = _table_lines(r.output)[1:]
+    body = _table_lines(output)[1:]
     assert [c[0] for c in body] == benches
     for row in data["rows"]:
         if row["note"].startswith("skipped"):
@@ -151,3 +155,14 @@ def test_quick_run_of_every_benchmark(tmp_path) -> None:
         assert row["value"] is not None and row["value"] > 0, row
         if row["baseline_value"] is not None:
             assert row["ratio"] > 0
+
+
+@pytest.mark.timing
+@pytest.mark.slow
+@pytest.mark.sumo
+def test_quick_run_takes_under_a_minute(tmp_path) -> None:
+    """Quick sizes stay a smoke test; with 16 agents the shared Stage 1 beats the loop."""
+    data, _ = run_quick_bench(tmp_path)
+    assert data["total_wall_s"] < 60.0
+    inf = next(row for row in data["rows"] if row["bench"] == "inference")
+    assert inf["baseline_value"] > inf["value"]

@@ -266,17 +266,30 @@ def test_expat_limits_entity_amplification():
     assert (major, minor) >= (2, 4), pyexpat.EXPAT_VERSION
 
 
-def test_xml_entity_bomb_is_refused_quickly(tmp_path):
+def _entity_bomb_readers(tmp_path):
     from drogon.data.errors import DataFormatError
     from drogon.data.lanelet import read_lanelet_map
     from scenarios.netgeom import read_net
     from sim.generate import check_sumocfg_paths
 
-    for name, root_tag, reader, err in [
+    return [
         ("map.osm", "osm", read_lanelet_map, DataFormatError),
         ("n.net.xml", "net", read_net, ValueError),
         ("s.sumocfg", "configuration", lambda p: check_sumocfg_paths(p, tmp_path), DatasetError),
-    ]:
+    ]
+
+
+def test_xml_entity_bomb_is_refused(tmp_path):
+    for name, root_tag, reader, err in _entity_bomb_readers(tmp_path):
+        p = tmp_path / name
+        p.write_text(billion_laughs(root_tag))
+        with pytest.raises(err, match="amplification"):
+            reader(p)
+
+
+@pytest.mark.timing
+def test_xml_entity_bomb_is_refused_quickly(tmp_path):
+    for name, root_tag, reader, err in _entity_bomb_readers(tmp_path):
         p = tmp_path / name
         p.write_text(billion_laughs(root_tag))
         t0 = time.perf_counter()

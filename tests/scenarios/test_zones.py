@@ -143,6 +143,7 @@ def test_points_in_polygon_matches_shapely():
     np.testing.assert_array_equal(points_in_polygon(pts, poly), expect)
 
 
+@pytest.mark.timing
 def test_zone_of_is_fast():
     z = make([270.0, 180.0, 90.0, 0.0])
     # 100 agents x 1000 frames.
