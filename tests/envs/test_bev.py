@@ -19,8 +19,8 @@ def rect(x0, y0, x1, y1):
     return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64)
 
 
-@pytest.fixture(scope="module")
-def scene():
+def make_scene() -> StaticScene:
+    """Flat asphalt, a raised sidewalk and one building."""
     return StaticScene(
         (
             GroundPatch(Material.ASPHALT, 0.0, rect(-130, -130, 130, 130), 0),
@@ -29,6 +29,11 @@ def scene():
         (Prism("building", Material.BUILDING, rect(15, -30, 25, -15), 0.0, 10.0),),
         np.array([[-130.0, -130.0], [130.0, 130.0]]),
     )
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return make_scene()
 
 
 def agent_frame(t: int) -> AgentFrame:

@@ -2,8 +2,19 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
+from types import SimpleNamespace
+
+import pytest
+
+
+@pytest.fixture(scope="module")
+def scene():
+    from tests.envs.test_bev import make_scene
+
+    return make_scene()
 
 
 def test_predictor_modules_do_not_import_the_registry():
@@ -18,3 +29,66 @@ def test_registry_keeps_the_prediction_names():
 
     for name in ("WorldPrediction", "resample_time", "NUM_ZONES", "pad_intention"):
         assert getattr(r, name) is getattr(p, name)
+
+
+# ---------------------------------------------------------------------- adapter
+def _tiny_predictor(tiny_config, **kw):
+    torch = pytest.importorskip("torch")
+    from drogon.model import Drogon
+    from envs.drogon_adapter import DrogonEnvPredictor
+
+    torch.manual_seed(0)
+    return DrogonEnvPredictor(model=Drogon(tiny_config()), **kw)
+
+
+def _env(scene, **config):
+    from tests.envs.test_bev import fake_env
+
+    env = fake_env(12)
+    base = dict(bev_size_px=80, bev_res_m=1.0, history_frames=10, ego_length_m=4.5, ego_width_m=1.8)
+    env.config = SimpleNamespace(**{**base, **config})
+    env.files = SimpleNamespace(root="fake-scenario")
+    env.static_scene = lambda: scene
+    return env
+
+
+def test_an_unknown_frame_source_is_refused(tiny_config):
+    with pytest.raises(ValueError, match=r"unknown BEV frame source 'rgb'; known: \['lidar'"):
+        _tiny_predictor(tiny_config, bev="rgb")
+
+
+def test_the_adapter_defaults_to_lidar_frames(tiny_config, scene):
+    pred = _tiny_predictor(tiny_config)
+    assert pred.bev_kind == "lidar"
+    out = pred.predict(_env(scene), ("a", "b"), num_samples=3, horizon_steps=40)
+    assert out.xy_m.shape == (2, 3, 40, 2) and out.valid.all()
+    r = pred.renderer(_env(scene))
+    assert r.kind == "lidar" and r.scans_cast > 10  # the frames and the route map
+
+
+@pytest.mark.parametrize(
+    ("setting", "value", "named"),
+    [
+        ("bev_size_px", 160, "grid size: model 80 px, env bev_size_px=160"),
+        ("bev_res_m", 0.5, "resolution: model 1.0 m, env bev_res_m=0.5"),
+        ("history_frames", 5, "tau: model 10 frames, env history_frames=5"),
+    ],
+)
+def test_a_checkpoint_whose_bev_differs_from_the_envs_is_refused(
+    tiny_config, scene, setting, value, named
+):
+    from envs.drogon_adapter import CheckpointMismatch
+
+    pred = _tiny_predictor(tiny_config)
+    with pytest.raises(CheckpointMismatch, match=re.escape(named)):
+        pred.predict(_env(scene, **{setting: value}), ("a",), 3, 40)
+
+
+def test_bev_channels_are_compared(tiny_config):
+    from envs.drogon_adapter import bev_mismatches, model_bev_channels
+
+    pred = _tiny_predictor(tiny_config)
+    assert model_bev_channels(pred.impl.model) == 3
+    env = SimpleNamespace(config=SimpleNamespace(bev_size_px=80, bev_res_m=1.0, history_frames=10))
+    assert bev_mismatches(pred.cfg, 3, env) == []
+    assert bev_mismatches(pred.cfg, 4, env) == ["channels: model 4, env 3"]
