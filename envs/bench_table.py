@@ -66,7 +66,7 @@ class BenchRow:
         baseline_value: the baseline's median, measured in the same run, in ``unit``.
         ratio: the row's ratio to its baseline (see ``ratio_note``); None without one.
         ratio_note: how ``ratio`` is formed, e.g. ``"value / baseline"``.
-        goal: the goal in words, as the issue states it.
+        goal: the goal in words.
         goals: the thresholds ``goal`` stands for; all must hold for the row to be met.
         runs: ``value`` of every repeat (the median is taken over these).
         extra: other named figures (goals may refer to them by key).

@@ -4,7 +4,7 @@ Each registered benchmark (:data:`BENCHMARKS`, name -> function) runs one of the
 ``bench/*.py`` scripts through the measuring function it exposes, at the sizes of a
 :class:`BenchSizes` (:data:`FULL` for the README figures, :data:`QUICK` for a smoke
 test), and returns :class:`~envs.bench_table.BenchRow` s with the baseline measured
-in the same run and the goal of the issue that asked for it. The scripts stay
+in the same run and the goal it is held to. The scripts stay
 runnable on their own; they are loaded here by path (``bench/`` is not a package).
 """
 
@@ -41,7 +41,7 @@ ENV_GOAL_VS_HIGHWAY = 10.0
 DROGON_GOAL_REALTIME = 1.0
 HID_FRAMES = 59_400
 ETHUCY_CONST_VEL_M = (0.52, 1.14)
-"""ETH/UCY Const-Vel average (minADE, minFDE) in metres that issue 7 expects."""
+"""ETH/UCY Const-Vel average (minADE, minFDE) in metres that the benchmark expects."""
 ETHUCY_TOL_M = 0.01
 
 
@@ -84,7 +84,7 @@ BenchResult = tuple[list[BenchRow], dict]
 
 
 def bench_scenarios(sz: BenchSizes) -> BenchResult:
-    """Issue 2: sampled scenario specs built through netconvert."""
+    """Sampled scenario specs built through netconvert."""
     m = load_script("bench_scenarios").measure_builds(sz.scenario_count, seed=0, progress=False)
     failures = sum(c for k, c in m["reasons"].items() if k.startswith("build:"))
     rejected = sum(c for k, c in m["reasons"].items() if k.startswith("spec:"))
@@ -106,7 +106,7 @@ def bench_scenarios(sz: BenchSizes) -> BenchResult:
 
 
 def bench_record(sz: BenchSizes) -> BenchResult:
-    """Issue 3: recorded frames/s per worker vs the bare SUMO step."""
+    """Recorded frames/s per worker vs the bare SUMO step."""
     rows = load_script("bench_record").measure_recording(
         sz.record_presets, sz.record_seconds, sz.record_repeats, sz.record_warmup_s
     )
@@ -134,7 +134,7 @@ def bench_record(sz: BenchSizes) -> BenchResult:
 
 
 def bench_hid(sz: BenchSizes) -> BenchResult:
-    """Issue 3: wall time of a HID-scale tracks-only generation run."""
+    """Wall time of a HID-scale tracks-only generation run."""
     s = load_script("bench_record").measure_hid_scale(sz.hid_count, sz.hid_workers, False)
     wall, frames = s["total_wall_s"], s["frames"]
     row = BenchRow(
@@ -154,7 +154,7 @@ def bench_hid(sz: BenchSizes) -> BenchResult:
 
 
 def bench_lidar(sz: BenchSizes) -> BenchResult:
-    """Issue 4: LiDAR scan + BEV projection frames/s per core vs the analytic rasterizer."""
+    """LiDAR scan + BEV projection frames/s per core vs the analytic rasterizer."""
     mod = load_script("bench_lidar")
     from sim.lidar import LidarConfig, LidarScene
 
@@ -186,7 +186,7 @@ def bench_lidar(sz: BenchSizes) -> BenchResult:
 
 
 def bench_inference(sz: BenchSizes) -> BenchResult:
-    """Issue 5: DROGON latency for a scene, Stage 1 shared vs a per-agent loop."""
+    """DROGON latency for a scene, Stage 1 shared vs a per-agent loop."""
     mod = load_script("bench_inference")
     ckpt = str(CHECKPOINT) if CHECKPOINT.is_file() else None
     rows, details = [], {"checkpoint": ckpt, "threads": {}}
@@ -241,7 +241,7 @@ def _env_row(measures: str, r: dict, hw: dict, goal: bool) -> BenchRow:
 
 
 def bench_env(sz: BenchSizes) -> BenchResult:
-    """Issue 6: env simulated seconds per wall second with Const-Vel vs highway-env."""
+    """Env simulated seconds per wall second with Const-Vel vs highway-env."""
     mod = load_script("bench_env")
     _threads(1)
     sc, s, seed = "urban-4way-signal", sz.env_seconds, 0
@@ -268,7 +268,7 @@ def bench_env(sz: BenchSizes) -> BenchResult:
 
 
 def bench_drogon(sz: BenchSizes) -> BenchResult:
-    """Issue 6: the env with DROGON predictions at 2 Hz replanning vs real time."""
+    """The env with DROGON predictions at 2 Hz replanning vs real time."""
     mod = load_script("bench_env")
     sc, s = "urban-4way-signal", sz.drogon_seconds
     rows, details = [], {}
@@ -304,7 +304,7 @@ def bench_drogon(sz: BenchSizes) -> BenchResult:
 
 
 def bench_ethucy(sz: BenchSizes) -> BenchResult:
-    """Issue 7: ETH/UCY Const-Vel (best-of-20) reproduces the expected figures."""
+    """ETH/UCY Const-Vel (best-of-20) reproduces the expected figures."""
     mod = load_script("bench_ethucy")
     data = Path(os.environ.get("DROGON_ETHUCY", mod.DEFAULT_DATA))
     goal = (
