@@ -115,6 +115,14 @@ def _names(value: str, what: str) -> tuple[str, ...]:
     type=click.IntRange(0),
     help="Videos per pair.",
 )
+@click.option(
+    "--egos",
+    default=1,
+    show_default=True,
+    type=click.IntRange(1, 8),
+    help="Egos on the road at once, each driven by its own copy of the planner "
+    "(one row per ego; predictors none or const-vel).",
+)
 @click.option("--by-scenario", is_flag=True, help="Also print the table per scenario.")
 @click.option(
     "--plot",
@@ -141,6 +149,7 @@ def closed_loop(
     json_path,
     video_dir,
     video_episodes,
+    egos,
     by_scenario,
     plot_path,
 ) -> None:
@@ -168,6 +177,7 @@ def closed_loop(
             planner_kwargs={"policy": {"path": policy_path}} if policy_path else {},
             video_dir=video_dir,
             video_episodes=video_episodes,
+            egos=egos,
         )
     except json.JSONDecodeError as exc:
         raise click.UsageError(f"--env-config is not valid JSON: {exc}") from None

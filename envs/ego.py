@@ -62,11 +62,13 @@ class Ego:
         lane_s_m: current arc length on ``lane_path``.
         state: the latest :class:`EgoState`.
         speed_limit_mps: the current lane's limit.
+        vid: the ego's SUMO vehicle id (:data:`EGO_ID` in the single-ego env).
     """
 
-    def __init__(self, road: RoadMap, config: IntersectionConfig) -> None:
+    def __init__(self, road: RoadMap, config: IntersectionConfig, vid: str = EGO_ID) -> None:
         self.road = road
         self.config = config
+        self.vid = vid
         self.state: EgoState | None = None
         self._limits: dict[str, float] = {}
 
@@ -106,10 +108,20 @@ class Ego:
         cand = [r for r in routes if r.origin_arm == o]
         return cand[int(rng.integers(len(cand)))]
 
-    def insert(self, sim: SumoSimulation, rng: np.random.Generator, on_frame) -> FrameState:
+    def insert(
+        self,
+        sim: SumoSimulation,
+        rng: np.random.Generator,
+        on_frame,
+        manual: bool = True,
+        route: EgoRoute | None = None,
+    ) -> FrameState:
         """Insert the ego on a drawn route and position; step until it is in the net.
 
-        ``on_frame(frame)`` is called for every step taken while waiting.
+        ``on_frame(frame)`` is called for every step taken while waiting. With
+        ``manual=False`` SUMO keeps driving it safely until :meth:`take_control`
+        (several egos inserted one after the other). ``route`` fixes the route
+        instead of drawing one.
 
         Raises:
             EgoInsertionError: no insertion succeeded after :data:`INSERT_TRIES` tries.
@@ -117,8 +129,9 @@ class Ego:
         c = self.config
         self.define_type(sim, c)
         api = sim.api
+        fixed, vid = route, self.vid
         for attempt in range(INSERT_TRIES):
-            route = self.choose_route(rng)
+            route = fixed if fixed is not None else self.choose_route(rng)
             path = self.road.path(route.edges)
             entry, exit_ = self.road.junction_span(path)
             d = float(rng.uniform(*c.start_before_entry_m))
@@ -131,10 +144,10 @@ class Ego:
                 if attempt < INSERT_TRIES - 2
                 else 0.0
             )
-            rid = f"{EGO_ID}_route_{attempt}_{sim.time_s:.1f}"
+            rid = f"{vid}_route_{attempt}_{sim.time_s:.1f}"
             api.route.add(rid, list(edges))
             api.vehicle.add(
-                EGO_ID,
+                vid,
                 rid,
                 typeID=EGO_TYPE,
                 depart="now",
@@ -145,17 +158,22 @@ class Ego:
             for _ in range(int(round(INSERT_TIMEOUT_S / DT_S))):
                 frame = sim.step()
                 on_frame(frame)
-                if EGO_ID in frame.ids:
-                    sim.set_ego_manual(EGO_ID)
-                    api.vehicle.setLaneChangeMode(EGO_ID, LANE_STRATEGIC_ONLY)
+                if vid in frame.ids:
+                    if manual:
+                        self.take_control(sim)
                     self._start(route, edges, path, entry, exit_, s0, frame, api)
                     return frame
-            api.vehicle.remove(EGO_ID)
+            api.vehicle.remove(vid)
             frame = sim.step()
             on_frame(frame)
         raise EgoInsertionError(
             f"could not insert the ego in scenario {self.road.files.name!r} after {INSERT_TRIES} tries"
         )
+
+    def take_control(self, sim: SumoSimulation) -> None:
+        """Turn SUMO's safety checks off for the ego: from now on the actions drive it."""
+        sim.set_ego_manual(self.vid)
+        sim.api.vehicle.setLaneChangeMode(self.vid, LANE_STRATEGIC_ONLY)
 
     def _depart_lane_pos(self, path: LanePath, s_m: float) -> tuple[str, float, float]:
         """The normal lane containing arc length ``s_m`` (or the last one before it)."""
@@ -180,11 +198,11 @@ class Ego:
         self.ref_path = path
         self.entry_s_m, self.exit_s_m = entry, exit_
         self.goal_s_m = min(exit_ + self.config.goal_after_exit_m, path.length_m - 1.0)
-        i = frame.ids.index(EGO_ID)
+        i = frame.ids.index(self.vid)
         xy = frame.xyz_m[i, :2].copy()
         s, _ = path.project_near(xy, s0 - 20.0, s0 + 20.0)
         self.start_s_m = self.s_m = s
-        lane = api.vehicle.getLaneID(EGO_ID)
+        lane = api.vehicle.getLaneID(self.vid)
         self.lane_path = path
         self._lane_path_for(lane)
         self.lane_s_m, _ = self.lane_path.project_near(xy, 0.0, self.lane_path.length_m)
@@ -231,27 +249,27 @@ class Ego:
         st = self.state
         v = min(max(st.speed_mps + cmd.accel_mps2 * DT_S, 0.0), self.config.ego_max_speed_mps)
         if cmd.steer_rad is None:
-            sim.set_speed(EGO_ID, v)
+            sim.set_speed(self.vid, v)
             return
         wb = WHEELBASE_FRACTION * self.config.ego_length_m
         yaw = st.yaw_rad + v / wb * math.tan(cmd.steer_rad) * DT_S
         xy = st.xy_m + v * DT_S * np.array([math.cos(yaw), math.sin(yaw)])
-        sim.set_speed(EGO_ID, v)
+        sim.set_speed(self.vid, v)
         edge = st.road_id if st.road_id and not st.road_id.startswith(":") else ""
         lane = int(st.lane_id.rsplit("_", 1)[1]) if edge and st.lane_id else -1
-        sim.move_to_pose(EGO_ID, edge, lane, xy, yaw)
+        sim.move_to_pose(self.vid, edge, lane, xy, yaw)
 
     def update(self, sim: SumoSimulation, frame: FrameState) -> bool:
         """Read the ego's new state from ``frame``; False if it is no longer in the net."""
         try:
-            i = frame.ids.index(EGO_ID)
+            i = frame.ids.index(self.vid)
         except ValueError:
             return False
         st = self.state
         xy = frame.xyz_m[i, :2].copy()
         speed = float(frame.speed_mps[i])
         acc = (speed - st.speed_mps) / DT_S
-        lane = sim.api.vehicle.getLaneID(EGO_ID)
+        lane = sim.api.vehicle.getLaneID(self.vid)
         if lane != st.lane_id and lane:
             self.speed_limit_mps = self._limit(sim.api, lane)
             old = self.lane_path

@@ -46,6 +46,9 @@ TABLE_COLUMNS = (
 ``driving_score`` the CARLA Leaderboard's form (``docs/closed_loop_metrics.md``)."""
 
 
+MULTI_EGO_PREDICTORS = ("none", "const-vel")
+"""Predictors that read only what each ego of the multi-ego env offers (the oracle
+rolls the single-ego env forward; DROGON renders the single ego's BEV)."""
 FAILED_TERMINATIONS = ("sumo_error", "reset_error")
 """Terminations of episodes SUMO failed in (counted as ``failed_episodes``)."""
 
@@ -73,6 +76,9 @@ class SuiteConfig:
         video_dir: write a video of the first ``video_episodes`` episodes of each
             (planner, predictor) pair here.
         video_episodes: how many episodes get a video.
+        egos: egos on the road at once, each driven by its own instance of the
+            planner (1: the single-ego env; 2..8: :mod:`envs.multi_agent`, one row
+            per ego, predictors :data:`MULTI_EGO_PREDICTORS` only, no videos).
     """
 
     planners: tuple[str, ...]
@@ -88,6 +94,7 @@ class SuiteConfig:
     planner_kwargs: dict = field(default_factory=dict)
     video_dir: str | None = None
     video_episodes: int = 1
+    egos: int = 1
 
     def __post_init__(self) -> None:
         from envs.planners import PLANNERS
@@ -103,6 +110,17 @@ class SuiteConfig:
             raise SuiteError("a suite needs at least one planner, one predictor and one scenario")
         if self.episodes < 1:
             raise SuiteError(f"episodes={self.episodes}: expected >= 1")
+        from envs.multi_agent import MAX_EGOS
+
+        if not isinstance(self.egos, int) or not 1 <= self.egos <= MAX_EGOS:
+            raise SuiteError(f"egos={self.egos!r}: expected an integer in [1, {MAX_EGOS}]")
+        if self.egos > 1:
+            bad = [q for q in self.predictors if q not in MULTI_EGO_PREDICTORS]
+            if bad:
+                raise SuiteError(
+                    f"predictor(s) {bad} cannot run with egos={self.egos}; "
+                    f"known for several egos: {list(MULTI_EGO_PREDICTORS)}"
+                )
 
 
 @dataclass(frozen=True)
@@ -205,8 +223,9 @@ def _failed_row(task: Task, t0: float, reason: str, exc: Exception) -> dict:
     }
 
 
-def run_task(task: Task, cfg: SuiteConfig) -> dict:
-    """Run one episode; returns its row (task fields, metrics, wall time).
+def run_task(task: Task, cfg: SuiteConfig) -> list[dict]:
+    """Run one episode; returns its rows (task fields, metrics, wall time): one row,
+    or one per ego with ``cfg.egos > 1`` (``ego`` names it).
 
     A SUMO failure ends the episode: mid-episode the env terminates it with
     ``termination="sumo_error"`` (metrics of the part driven, ``error`` set); at
@@ -219,9 +238,77 @@ def run_task(task: Task, cfg: SuiteConfig) -> dict:
 
     t0 = time.perf_counter()
     try:
-        return _run_task(task, cfg, t0)
+        if cfg.egos > 1:
+            return _run_multi_task(task, cfg, t0)
+        return [_run_task(task, cfg, t0)]
     except (SumoError, EnvError, EgoInsertionError) as exc:
-        return _failed_row(task, t0, "reset_error", exc)
+        return [_failed_row(task, t0, "reset_error", exc)]
+
+
+def _row(task: Task, ep, metrics: dict, steps: int, t0: float, error: str | None) -> dict:
+    row = {
+        "planner": task.planner,
+        "predictor": task.predictor,
+        "scenario": task.scenario,
+        "episode": task.episode,
+        "seed": task.seed,
+        "route": list(ep.route),
+        "termination": ep.termination,
+        "sim_s": round(ep.duration_s, 3),
+        "steps": steps,
+        "wall_s": round(time.perf_counter() - t0, 3),
+        **metrics,
+    }
+    if error:
+        row["error"] = error
+    return row
+
+
+def _run_multi_task(task: Task, cfg: SuiteConfig, t0: float) -> list[dict]:
+    """One episode of ``cfg.egos`` egos, each with its own planner and predictions."""
+    from envs.multi_agent import MultiEgoIntersectionEnv
+    from envs.planners import make_planner
+    from envs.wrappers import PredictionObservation
+
+    key = ("multi", task.scenario_root, cfg.egos)
+    if _WORKER.get("env_key") != key:
+        if "env" in _WORKER:
+            _WORKER.pop("env").close()
+        _WORKER["env"] = MultiEgoIntersectionEnv(
+            {**cfg.env, "scenario": task.scenario_root}, num_egos=cfg.egos
+        )
+        _WORKER["env_key"] = key
+    env = _WORKER["env"]
+    predictor = _predictor_for(task.predictor, cfg)
+    kw = cfg.planner_kwargs.get(task.planner, {})
+    planners = {a: make_planner(task.planner, **kw) for a in env.possible_agents}
+    # Each ego's predictions come from the single-ego wrapper around its slot.
+    wrap = {
+        a: PredictionObservation(
+            env.slots[a],
+            predictor,
+            replan_hz=cfg.replan_hz,
+            num_samples=cfg.num_samples,
+            horizon_steps=cfg.horizon_steps,
+        )
+        for a in env.possible_agents
+    }
+    obs, _ = env.reset(seed=task.seed)
+    for a in env.agents:
+        planners[a].reset()
+        obs[a] = wrap[a]._augment(obs[a])
+    rows, steps = [], 0
+    while env.agents:
+        obs, _, term, trunc, infos = env.step({a: planners[a].act(obs[a]) for a in env.agents})
+        steps += 1
+        for a in list(obs):
+            if term[a] or trunc[a]:
+                i = infos[a]
+                row = _row(task, i["episode_log"], i["metrics"], steps, t0, i.get("error"))
+                rows.append({**row, "ego": a, "egos": cfg.egos})
+            else:
+                obs[a] = wrap[a]._augment(obs[a])
+    return sorted(rows, key=lambda r: r["ego"])
 
 
 def _run_task(task: Task, cfg: SuiteConfig, t0: float) -> dict:
@@ -248,22 +335,7 @@ def _run_task(task: Task, cfg: SuiteConfig, t0: float) -> dict:
             frames.append(base.render())
         if term or trunc:
             break
-    ep = info["episode_log"]
-    row = {
-        "planner": task.planner,
-        "predictor": task.predictor,
-        "scenario": task.scenario,
-        "episode": task.episode,
-        "seed": task.seed,
-        "route": list(ep.route),
-        "termination": ep.termination,
-        "sim_s": round(ep.duration_s, 3),
-        "steps": steps,
-        "wall_s": round(time.perf_counter() - t0, 3),
-        **info["metrics"],
-    }
-    if info.get("error"):
-        row["error"] = info["error"]
+    row = _row(task, info["episode_log"], info["metrics"], steps, t0, info.get("error"))
     if task.video and cfg.video_dir:
         row["video"] = str(
             write_video(
@@ -275,11 +347,11 @@ def _run_task(task: Task, cfg: SuiteConfig, t0: float) -> dict:
     return row
 
 
-def _local_worker(args: tuple[Task, SuiteConfig]) -> dict:
+def _local_worker(args: tuple[Task, SuiteConfig]) -> list[dict]:
     return run_task(*args)
 
 
-def _ray_worker(blob: dict[str, bytes], task_d: dict, cfg_d: dict) -> dict:
+def _ray_worker(blob: dict[str, bytes], task_d: dict, cfg_d: dict) -> list[dict]:
     """A Ray task without a shared filesystem: scenario files in, a row out."""
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / task_d["scenario"]
@@ -346,9 +418,9 @@ def run_suite(
     rows: list[dict] = []
     done = 0
 
-    def _got(row: dict) -> None:
+    def _got(task_rows: list[dict]) -> None:
         nonlocal done
-        rows.append(row)
+        rows.extend(task_rows)
         done += 1
         if progress is not None:
             progress(done, len(tasks))
@@ -374,7 +446,7 @@ def run_suite(
         with single_threaded_children(), ctx.Pool(workers, maxtasksperchild=None) as pool:
             for row in pool.imap_unordered(_local_worker, [(t, cfg) for t in tasks], chunksize=1):
                 _got(row)
-    key = lambda r: (r["planner"], r["predictor"], r["scenario"], r["episode"])  # noqa: E731
+    key = lambda r: (r["planner"], r["predictor"], r["scenario"], r["episode"], r.get("ego", ""))  # noqa: E731
     rows.sort(key=key)
     return {
         "config": dataclasses.asdict(cfg),
