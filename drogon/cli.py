@@ -397,3 +397,81 @@ def _fold_predict(folds, sampling, seed, device, path, k):
         return lambda s: pred.predict(s, k).trajectories_m
 
     return for_scene
+
+
+@click.command("latent")
+@click.option("--ckpt", required=True, help="Checkpoint (file or run folder) with a CVAE.")
+@click.option("--data", required=True, help="Samples: a generate folder or .npz folder.")
+@click.option(
+    "--split",
+    default="all",
+    show_default=True,
+    type=click.Choice(["train", "val", "test", "all"]),
+    help="Which split of --data (the checkpoint's split seed); all for a held-out dataset.",
+)
+@click.option("--k", "k", default=20, show_default=True, help="Samples of z per agent.")
+@click.option("--max-samples", type=int, default=None, help="Use at most this many scenes.")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None)
+@click.option("--png", "png_path", type=click.Path(dir_okay=False), default=None)
+@click.option("--threads", type=int, default=None)
+def latent_cmd(ckpt, data, split, k, max_samples, json_path, png_path, threads) -> None:
+    """Is the CVAE latent used? KL per latent dimension and the spread of K samples.
+
+    Example: drogon-sim latent --ckpt checkpoints/drogon-small --data data/test30
+    --json bench/results/latent.json --png docs/img/latent_spread.png
+    """
+    from drogon.checkpoint import CheckpointError, load_model
+    from drogon.latent import latent_report, spread_figure
+    from drogon.samples import load_samples
+    from drogon.splits import SubsetSequence, split_indices
+
+    _threads(threads)
+    try:
+        model, _ = load_model(ckpt)
+        samples = load_samples(data)
+    except (CheckpointError, FileNotFoundError, ValueError) as exc:
+        raise click.UsageError(str(exc)) from exc
+    if split != "all":
+        idx = split_indices(samples, model.cfg.split_seed, model.cfg.split_fractions)[split]
+        if not idx:
+            raise click.ClickException(f"the {split} split of {data} is empty; pass --split all")
+        samples = SubsetSequence(samples, idx)
+    if max_samples is not None and max_samples < len(samples):
+        samples = SubsetSequence(samples, list(range(max_samples)))
+    try:
+        rep = latent_report(model, samples, k=k)
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from exc
+    kl = ", ".join(f"{v:.2f}" for v in rep["kl_per_dim_nats"])
+    click.echo(f"KL per latent dimension (nats): {kl}")
+    click.echo(f"total {rep['kl_total_nats']:.2f} nats, {rep['active_dims']} active dimensions")
+    for h, v in rep["spread_m"].items():
+        g = rep["best_of_k_gain"][h]
+        click.echo(f"{h} s: spread {v:.2f} m, best-of-{k} / single FDE {g:.3f}")
+    if json_path:
+        p = Path(json_path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps({"ckpt": str(ckpt), "data": str(data), **rep}, indent=1))
+        click.echo(f"wrote {p}")
+    if png_path:
+        click.echo(f"wrote {spread_figure(model, samples, png_path, k=k)}")
+
+
+@click.command("curve")
+@click.argument("runs", nargs=-1, required=True, type=click.Path(exists=True, file_okay=False))
+@click.option("--png", "png_path", required=True, type=click.Path(dir_okay=False))
+@click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None)
+def curve_cmd(runs, png_path, json_path) -> None:
+    """Learning curves of training runs (from their TensorBoard logs) as a PNG.
+
+    Example: drogon-sim curve runs/drogon-small --png docs/img/learning_curve.png
+    """
+    from drogon.curves import plot_curves, read_scalars
+
+    data = {str(r): read_scalars(r) for r in runs}
+    click.echo(f"wrote {plot_curves(data, png_path)}")
+    if json_path:
+        p = Path(json_path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps(data, indent=1))
+        click.echo(f"wrote {p}")

@@ -148,7 +148,10 @@ class DrogonConfig:
         max_steps: optimiser steps of the run.
         log_every: steps between TensorBoard scalars.
         ckpt_every: steps between checkpoints (atomic).
-        eval_every: steps between validation passes (0 = only at the end).
+        eval_every: steps between validation passes (0 = only at the end). Each pass
+            keeps the checkpoint of the lowest validation FDE in ``best/``.
+        early_stop_patience: stop once this many validation passes in a row have not
+            improved on the best validation FDE (0 = run to ``max_steps``).
         val_batches: validation batches per pass (bounds validation time).
         num_workers: DataLoader worker processes.
         cache_samples: keep the training samples in memory after their first read
@@ -243,6 +246,7 @@ class DrogonConfig:
     log_every: int = 20
     ckpt_every: int = 200
     eval_every: int = 1000
+    early_stop_patience: int = 0
     val_batches: int = 20
     num_workers: int = 0
     cache_samples: bool = True

@@ -45,6 +45,9 @@ from drogon.stages import freeze_stages, train_mode, trainable_parameters
 
 log = logging.getLogger(__name__)
 
+BEST_DIR = "best"
+"""Run sub-folder with the checkpoint of the lowest validation FDE so far."""
+
 RESUMABLE_CHANGES = frozenset(
     {
         "max_steps",
@@ -54,6 +57,7 @@ RESUMABLE_CHANGES = frozenset(
         "val_batches",
         "num_workers",
         "cache_samples",
+        "early_stop_patience",
     }
 )
 """Config fields that may differ when a run is resumed (everything else must match)."""
@@ -194,7 +198,7 @@ def validate(model: Drogon, loader: DataLoader, device: torch.device, max_batche
     model.eval()
     sums: dict[str, float] = {}
     n = 0
-    ade = fde = 0.0
+    ade = fde = cv_ade = cv_fde = 0.0
     agents = 0
     for i, batch in enumerate(loader):
         if i >= max_batches:
@@ -213,11 +217,22 @@ def validate(model: Drogon, loader: DataLoader, device: torch.device, max_batche
         ade += float(((err * v).sum(-1) / v.sum(-1).clamp_min(1))[ok].sum())
         fde += float(err[ok, -1].sum())
         agents += int(ok.sum())
+        # the constant-velocity reference on the same agents (t0 velocity, 10 Hz)
+        past = batch.past_xy_m[pred["scene"], pred["slot"]]  # (A, tau, 2)
+        pv = batch.past_valid[pred["scene"], pred["slot"]]
+        vel = (past[:, -1] - past[:, -2]) * (pv[:, -1] & pv[:, -2])[:, None].float()  # per frame
+        steps = torch.arange(1, gt.shape[1] + 1, device=gt.device, dtype=gt.dtype)
+        cv = past[:, -1, None] + vel[:, None] * steps[None, :, None]  # (A, delta, 2)
+        cv_err = torch.linalg.norm(cv - gt, dim=-1)
+        cv_ade += float(((cv_err * v).sum(-1) / v.sum(-1).clamp_min(1))[ok].sum())
+        cv_fde += float(cv_err[ok, -1].sum())
     model.train()
     out = {f"val/{k}": v / max(n, 1) for k, v in sums.items()}
     if agents:
         out["val/ade_m_full"] = ade / agents
         out["val/fde_m_full"] = fde / agents
+        out["val/cv_ade_m_full"] = cv_ade / agents
+        out["val/cv_fde_m_full"] = cv_fde / agents
     return out
 
 
@@ -295,6 +310,7 @@ def train(
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, cfg))
     step = 0
+    best: dict[str, Any] = {"fde_m": float("inf"), "step": 0, "evals_since": 0}
     state_path = out / STATE_FILE
     if state_path.is_file():
         state = load_state(state_path)
@@ -303,6 +319,7 @@ def train(
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])
         step = int(state["step"])
+        best = {**best, **state.get("best", {})}
         set_rng_state(state["rng"][min(info.rank, len(state["rng"]) - 1)], dev)
         log.info("resuming %s at step %d", out, step)
     else:
@@ -321,6 +338,9 @@ def train(
         torch.manual_seed(cfg.seed + 7919 * info.rank)
     if step >= cfg.max_steps:
         log.info("run %s already at step %d >= max_steps %d", out, step, cfg.max_steps)
+    already = bool(cfg.early_stop_patience and best["evals_since"] >= cfg.early_stop_patience)
+    if already:
+        log.info("run %s already converged (best at step %d)", out, best["step"])
 
     net: torch.nn.Module = model
     if info.world > 1:
@@ -401,9 +421,26 @@ def train(
                 "step": step,
                 "rng": rngs,
                 "config": cfg.to_json(),
+                "best": best,
             },
         )
         save_model(out / "model.safetensors", model, {**meta, "step": step, **(val or {})})
+
+    def track_best(val: dict) -> bool:
+        """Keep ``best/model.safetensors`` at the lowest validation FDE; True to stop early."""
+        fde = val.get("val/fde_m_full")
+        if fde is None or not info.is_main:
+            return False
+        if fde < best["fde_m"]:
+            best.update(fde_m=float(fde), step=step, evals_since=0)
+            save_model(out / BEST_DIR / "model.safetensors", model, {**meta, "step": step, **val})
+            _write_json(out / BEST_DIR / "config.json", cfg.to_dict())
+        else:
+            best["evals_since"] += 1
+        if writer is not None:
+            writer.add_scalar("val/best_fde_m_full", best["fde_m"], step)
+        patience = cfg.early_stop_patience
+        return bool(patience and best["evals_since"] >= patience)
 
     def gather_rng_if_needed() -> None:
         # non-main ranks take part in the all_gather of checkpoint()
@@ -422,10 +459,10 @@ def train(
     val_result: dict[str, float] = {}
     t_last, seen = time.perf_counter(), 0
     t_start, start_step = t_last, step
-    stopped_early = False
+    stopped_early = converged = False
     train_mode(model, frozen)
     try:
-        for batch in loader:
+        for batch in [] if already else loader:
             batch = batch.to(dev)
             _, terms = net(batch)
             opt.zero_grad(set_to_none=True)
@@ -455,6 +492,15 @@ def train(
                     for k, v in val_result.items():
                         writer.add_scalar(k, v, step)  # type: ignore[union-attr]
                     log.info("step %d validation %s", step, val_result)
+                    if track_best(val_result):
+                        log.info(
+                            "validation FDE has not improved for %d evaluations (best %.3f m "
+                            "at step %d): stopping",
+                            cfg.early_stop_patience,
+                            best["fde_m"],
+                            best["step"],
+                        )
+                        converged = True
             if step % cfg.ckpt_every == 0 and step < cfg.max_steps:
                 checkpoint(val_result)
                 gather_rng_if_needed()
@@ -464,6 +510,9 @@ def train(
                 dist.all_reduce(flag)  # every rank stops at the same step
                 out_of_time = bool(flag.item() > 0)
             enough = stop_after_steps is not None and step - start_step >= stop_after_steps
+            if converged:
+                stopped_early = True
+                break
             if (enough or out_of_time) and step < cfg.max_steps:
                 log.info(
                     "stopping this session at step %d of %d (resume with the same command)",
@@ -483,15 +532,19 @@ def train(
         val_result = validate(model, val_loader, dev, cfg.val_batches)
         for k, v in val_result.items():
             writer.add_scalar(k, v, step)  # type: ignore[union-attr]
+        track_best(val_result)
     checkpoint(val_result)
     gather_rng_if_needed()
     if writer is not None:
         writer.close()
     if info.world > 1:
         dist.barrier()
+    converged = converged or already
     return {
         "step": step,
-        "finished": step >= cfg.max_steps,
+        "finished": step >= cfg.max_steps or converged,
+        "converged": converged,
+        "best": dict(best),
         "losses": last_terms,
         "validation": val_result,
         "out": str(out),

@@ -24,6 +24,8 @@ COMMANDS: dict[str, str] = {
     "demo": "envs.demo:demo",
     "train": "drogon.cli:train_cmd",
     "evaluate": "drogon.cli:evaluate_cmd",
+    "latent": "drogon.cli:latent_cmd",
+    "curve": "drogon.cli:curve_cmd",
     "finetune": "drogon.finetune:finetune_cmd",
     "bench": "envs.bench_cli:bench",
 }
