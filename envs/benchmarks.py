@@ -269,6 +269,8 @@ def bench_env(sz: BenchSizes) -> BenchResult:
 
 def bench_drogon(sz: BenchSizes) -> BenchResult:
     """The env with DROGON predictions at 2 Hz replanning vs real time."""
+    from envs.bev import DEFAULT_FRAME_SOURCE
+
     mod = load_script("bench_env")
     sc, s = "urban-4way-signal", sz.drogon_seconds
     rows, details = [], {}
@@ -285,7 +287,8 @@ def bench_drogon(sz: BenchSizes) -> BenchResult:
                 bench="drogon",
                 measures=(
                     f"env sim s per wall s, prediction-aware planner + DROGON (shipped "
-                    f"checkpoint) replanning at 2 Hz, {sc}, torch {n} "
+                    f"checkpoint, {DEFAULT_FRAME_SOURCE} BEV frames) replanning at 2 Hz, {sc}, "
+                    f"torch {n} "
                     f"thread{'s' if n > 1 else ''}, resets included"
                 ),
                 value=v,

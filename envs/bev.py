@@ -214,7 +214,7 @@ class BevRenderer:
         """The LiDAR static map of a route: a :class:`sim.bev.StaticMapAccumulator` of
         agent-free scans every :data:`ROUTE_MAP_SPACING_M` along ``route_xy_m``
         (``(P, 2)`` world frame; the headings follow the route), registered once."""
-        from sim.bev import StaticMapAccumulator, transform_cloud
+        from sim.bev import StaticMapAccumulator
         from sim.lidar import scan
 
         xy = np.asarray(route_xy_m, np.float64).reshape(-1, 2)
@@ -229,7 +229,7 @@ class BevRenderer:
             rng = np.random.default_rng([self.seed, int.from_bytes(key[:8], "little"), k])
             pts = scan(self.lidar_scene, None, pose, rng)
             self.scans_cast += 1
-            acc.add(transform_cloud(np.ascontiguousarray(pts), pose))
+            acc.add(_to_world(pts, pose))
         self._maps[key] = acc
         if len(self._maps) > ROUTE_MAPS_KEPT:
             self._maps.popitem(last=False)
@@ -401,6 +401,20 @@ class BevRenderer:
             )
         route = tracks.xyz_m[ego, tracks.valid[ego], :2].astype(np.float64)
         return self.window(np.array(poses), boxes, route)
+
+
+def _to_world(points: np.ndarray, world_from_sensor: np.ndarray) -> np.ndarray:
+    """``(N, 4)`` sensor-frame points of a levelled sensor -> world frame (elementwise,
+    so no BLAS threads are started for a ``(N, 4) @ (4, 4)``)."""
+    t = np.asarray(world_from_sensor, np.float64)
+    c, s = np.float32(t[0, 0]), np.float32(t[1, 0])
+    x, y = points[:, 0], points[:, 1]
+    out = np.empty((len(points), 4), np.float32)
+    out[:, 0] = c * x - s * y + np.float32(t[0, 3])
+    out[:, 1] = s * x + c * y + np.float32(t[1, 3])
+    out[:, 2] = points[:, 2] + np.float32(t[2, 3])
+    out[:, 3] = points[:, 3]
+    return out
 
 
 def _poses_along(xy: np.ndarray, spacing_m: float) -> list[tuple[float, float, float]]:
