@@ -10,7 +10,9 @@ Runs, in one process and one after the other, for ``--repeats`` rounds of about
   simulation, 1 Hz policy), idle action;
 * optionally DROGON predictions at 2 Hz (``--drogon``, needs the checkpoint);
 * for reference, SUMO stepped through :class:`sim.runner.SumoSimulation` alone (no
-  env, no planner): the ceiling any env on this runner can reach.
+  env, no planner): the ceiling any env on this runner can reach;
+* the IDM case and the runner on traci instead of libsumo (what a second env in a
+  process runs on: ``sumo_backend="auto"``).
 
 Simulated seconds are the episodes' own time (the ego's, from insertion; highway-env:
 ``1 / policy_frequency`` per step); wall time includes resets. Each env is seeded
@@ -57,6 +59,7 @@ def run_sumo(
     seed: int,
     period: int = 1,
     cut_episode: bool = False,
+    backend: str = "libsumo",
 ) -> dict:
     """One run of the SUMO env for about ``seconds`` of wall time.
 
@@ -74,7 +77,11 @@ def run_sumo(
     env = PredictionObservation(
         gym.make(
             "drogon_sim/Intersection-v0",
-            config={"scenario": scenario, "policy_period_steps": period},
+            config={
+                "scenario": scenario,
+                "policy_period_steps": period,
+                "sumo_backend": backend,
+            },
         ),
         predictor,
         replan_hz=replan_hz,
@@ -104,7 +111,7 @@ def run_sumo(
     return _rates(sim_s, steps, wall, cpu, episodes)
 
 
-def run_runner(scenario: str, seconds: float, seed: int) -> dict:
+def run_runner(scenario: str, seconds: float, seed: int, backend: str = "libsumo") -> dict:
     """The ceiling: SUMO and :meth:`sim.runner.SumoSimulation.step` alone, no env."""
     from envs.scenario_source import resolve_scenario
     from sim.runner import SumoSimulation
@@ -113,7 +120,9 @@ def run_runner(scenario: str, seconds: float, seed: int) -> dict:
     steps = 0
     wall = cpu = 0.0
     while wall < seconds:  # 300 simulated seconds per run, inside the scenario's demand
-        with SumoSimulation(files.sumocfg, seed=seed + steps, extra_args=("--end", "1e7")) as sim:
+        with SumoSimulation(
+            files.sumocfg, seed=seed + steps, extra_args=("--end", "1e7"), backend=backend
+        ) as sim:
             sim.fast_forward(30.0)
             t0, c0 = time.perf_counter(), time.process_time()
             for _ in range(3000):
@@ -175,6 +184,10 @@ def default_cases(
             scenario, "idm", "const-vel", replan_hz, seconds, seed, period=5
         ),
         "sumo runner alone (no env; ceiling)": lambda: run_runner(scenario, seconds, seed),
+        "sumo idm + const-vel, traci": lambda: run_sumo(
+            scenario, "idm", "const-vel", replan_hz, seconds, seed, backend="traci"
+        ),
+        "sumo runner alone, traci": lambda: run_runner(scenario, seconds, seed, "traci"),
         HIGHWAY: lambda: run_highway(seconds, seed),
     }
     if drogon:

@@ -251,6 +251,7 @@ def bench_env(sz: BenchSizes) -> BenchResult:
     }
     if sz.env_ceiling:
         cases["runner"] = lambda: mod.run_runner(sc, s, seed)
+        cases["runner_traci"] = lambda: mod.run_runner(sc, s, seed, "traci")
     cases["highway"] = lambda: mod.run_highway(s, seed)
     res = mod.measure_cases(cases, sz.env_repeats, baseline="highway")
     hw = res["highway"]
@@ -258,9 +259,10 @@ def bench_env(sz: BenchSizes) -> BenchResult:
         "idm": "env sim s per wall s, IDM planner + Const-Vel at 2 Hz, 10 Hz decisions",
         "prediction": "env sim s per wall s, prediction-aware planner + Const-Vel at 2 Hz",
         "runner": "SUMO + sim.runner alone, no env (the ceiling of any env on this runner)",
+        "runner_traci": "SUMO + sim.runner alone on traci (a second env in a process), no env",
     }
     rows = [
-        _env_row(f"{text[k]}, {sc}, 1 thread", res[k], hw, goal=k != "runner")
+        _env_row(f"{text[k]}, {sc}, 1 thread", res[k], hw, goal=not k.startswith("runner"))
         for k in text
         if k in res
     ]
