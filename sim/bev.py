@@ -224,22 +224,35 @@ def project_points(
     p = check_points(points_xyz_i, "points_xyz_i")
     t = None if local_from_points is None else pose4(local_from_points)
     n = grid.size_px
-    out = np.zeros((3, (n + 2) ** 2), np.float32)  # padded: outside points go to the rim
-    if len(p) == 0:
-        return np.ascontiguousarray(_crop(out, n))
-    idx = _cells(p, grid, t)
+    out = np.zeros((2, (n + 2) ** 2), np.float32)  # padded: outside points go to the rim
+    count = np.zeros((n + 2) ** 2, np.int64)
+    if len(p):
+        _project_into(p, grid, t, z_range_m, intensity_max, out[0], out[1], count)
+    dens = np.minimum(np.log1p(count) * (1.0 / np.log(DENSITY_LOG_BASE)), 1.0)
+    img = np.concatenate([out, dens.astype(np.float32)[None]])
+    return np.ascontiguousarray(_crop(img, n))
+
+
+def _project_into(p, grid, t, z_range_m, intensity_max, out_h, out_i, count) -> None:
+    """Scatter a checked ``(N, 4)`` cloud into padded max-height, max-intensity and
+    count rasters (one compiled pass, :func:`sim.lidar_kernels.project_cells`)."""
+    from sim.lidar_kernels import project_cells
+
+    n = grid.size_px
+    t = np.eye(4) if t is None else t
+    inv, half = 1.0 / grid.res_m, 0.5 * n + 1.0
+    cu = t[0] * inv
+    cu[3] += half  # padded column = x / res + n / 2 + 1
+    cv = t[1] * -inv
+    cv[3] += half  # padded row = n / 2 + 1 - y / res (+y is up)
     z0, z1 = z_range_m
-    ch = (np.eye(4) if t is None else t)[2] / (z1 - z0)
-    ch[3] -= z0 / (z1 - z0)
-    h = _affine(p, ch)  # (z_local - z0) / (z1 - z0)
-    np.clip(h, 0.0, 1.0, out=h)
-    inten = p[:, 3] * np.float32(1.0 / intensity_max)
-    np.clip(inten, 0.0, 1.0, out=inten)
-    np.maximum.at(out[0], idx, h)
-    np.maximum.at(out[1], idx, inten)
-    count = np.bincount(idx, minlength=(n + 2) ** 2)
-    out[2] = np.minimum(np.log1p(count) * (1.0 / np.log(DENSITY_LOG_BASE)), 1.0)
-    return np.ascontiguousarray(_crop(out, n))
+    ch = t[2] / (z1 - z0)
+    ch[3] -= z0 / (z1 - z0)  # (z_local - z0) / (z1 - z0)
+    rows = [np.asarray(c, np.float32) for c in (cu, cv, ch)]
+    project_cells(
+        p[:, 0], p[:, 1], p[:, 2], p[:, 3], *rows, np.float32(1.0 / intensity_max), n,
+        out_h, out_i, count,
+    )  # fmt: skip
 
 
 def default_local_from_world(world_from_sensor: np.ndarray, sensor_height_m: float) -> np.ndarray:

@@ -258,13 +258,16 @@ def run_episode(
     t_rec = time.perf_counter() - t_start
     stored: list[StoredSample] = []
     if config.rasterizer != "none":
-        from sim.samples import make_renderer, render_sample
+        from sim.samples import make_renderer, render_ego_samples
 
         zones = Zones.load(files.zones)
         renderer = make_renderer(config.rasterizer, files, tracks, config, task.seed)
         for ego in np.flatnonzero(tracks.is_ego):
-            for w in ego_windows(tracks, int(ego), config.windows):
-                sample = render_sample(tracks, w, zones, config.windows, renderer, files.name)
+            windows = ego_windows(tracks, int(ego), config.windows)
+            samples = render_ego_samples(
+                tracks, int(ego), windows, zones, config.windows, renderer, files.name
+            )
+            for w, sample in zip(windows, samples, strict=True):
                 stored.append(StoredSample(sample, int(ego), w.start, w.agents))
     attrs = {
         "scenario": files.name,

@@ -280,6 +280,8 @@ def _cast(
     exclude: int | None,
     labels: bool,
 ) -> Scan | np.ndarray:
+    from sim.lidar_kernels import first_hits
+
     t0 = time.process_time()
     if not isinstance(ls, LidarScene):
         raise TypeError(f"scan needs a LidarScene (LidarScene.build(scene)), got {type(ls)}")
@@ -293,97 +295,86 @@ def _cast(
     cw = rays.cos_az * cy_ - rays.sin_az * sy_  # world direction of each column
     sw = rays.sin_az * cy_ + rays.cos_az * sy_
     t_img = np.full((n_beams, n_az), np.inf, np.float32)
-    refl_img = np.zeros((n_beams, n_az), np.float32)
-    cos_img = np.zeros((n_beams, n_az), np.float32)
-    mat_img = np.zeros((n_beams, n_az), np.int8) if labels else None
-    who_img = np.full((n_beams, n_az), -1, np.int32) if labels else None
     t0 = _tick("setup", t0)
     g = ground_hits(ls, sx, sy, sz, cw, sw)
+    b0, code_img = 0, _NO_GROUND
     if g is not None:
-        beams, t_g, code_g = g
+        beams, t_g, code_img = g
         b0, b1 = beams[0], beams[-1] + 1
         assert len(beams) == b1 - b0, "downward beams are contiguous (ascending elevation)"
         t_img[b0:b1] = t_g
-        refl_img[b0:b1] = np.take(ls.code_reflectivity.astype(np.float32), code_g)
-        cos_img[b0:b1] = rays.sin_abs_el[b0:b1, None]
-        if labels:
-            mat_img[b0:b1] = np.take(ls.code_material, code_g)
     t0 = _tick("ground", t0)
     o = _objects(ls, agents, exclude, sx, sy, sz, yaw, cw, sw)
     t0 = time.process_time()
-    if o is not None:
+    if o is None:
+        t_obj, low = _EMPTY_F32, _EMPTY_U32
+        refl_pair = wall_cos = _EMPTY_F32
+        obj_pair, mat_o, who_o = _EMPTY_I64, _EMPTY_I64, _EMPTY_I64
+    else:
         ray, key, pairs, refl_pair, mat_o, who_o = o
         keys = np.full(n_beams * n_az, _NO_HIT_KEY, np.int64)
-        np.minimum.at(keys, ray, key)
+        first_hits(ray, key, keys)
         if _LITTLE_ENDIAN:  # the words of each key, without copies
             t_obj = keys.view(np.float32)[1::2]
             low = keys.view(np.uint32)[0::2]
         else:
             t_obj = (keys >> 32).astype(np.int32).view(np.float32)
             low = (keys & 0xFFFFFFFF).astype(np.uint32)
-        flat_t = t_img.reshape(-1)
-        idx = np.flatnonzero(t_obj < flat_t)
-        payload = np.take(low, idx)
-        pair = payload >> 8
-        beam = (payload >> 1) & 0x7F
-        face = (payload & 1).astype(bool)
-        flat_t[idx] = np.take(t_obj, idx)
-        refl_img.reshape(-1)[idx] = np.take(refl_pair, pair)
-        cos_wall = np.take(pairs.wall_cos.astype(np.float32), pair)
-        cos_wall *= np.take(rays.cos_el, beam)
-        cos_img.reshape(-1)[idx] = np.where(face, np.take(rays.sin_abs_el, beam), cos_wall)
-        if labels:
-            obj = np.take(pairs.obj, pair)
-            mat_img.reshape(-1)[idx] = mat_o[obj]
-            who_img.reshape(-1)[idx] = who_o[obj]
+        wall_cos = pairs.wall_cos.astype(np.float32)
+        obj_pair = pairs.obj
     t0 = _tick("objects.merge", t0)
-    out = _returns(ls, rng, t_img, refl_img, cos_img, mat_img, who_img)
+    out = _returns(
+        ls, rng, t_img, code_img, b0, t_obj, low, refl_pair, wall_cos, obj_pair, mat_o, who_o
+    )
     _tick("returns", t0)
-    return out
+    return out if labels else out.points
 
 
-def _returns(ls, rng, t_img, refl_img, cos_img, mat_img, who_img):
-    """Range filter, intensity, dropout and range noise; range image -> points."""
+_NO_GROUND = np.zeros((0, 1), np.uint8)
+_EMPTY_F32 = np.zeros(0, np.float32)
+_EMPTY_U32 = np.zeros(0, np.uint32)
+_EMPTY_I64 = np.zeros(0, np.int64)
+
+
+def _returns(ls, rng, t_img, code_img, b0, t_obj, low, refl_pair, wall_cos, obj_pair, mat_o, who_o):
+    """Merge the ground and object hits; range filter, intensity, dropout and range
+    noise; range image -> points (one compiled pass, see
+    :func:`sim.lidar_kernels.returns_to_points`)."""
+    from sim.lidar_kernels import returns_to_points
+
     cfg, rays = ls.config, ls.rays
-    shape, n = t_img.shape, t_img.size
+    n = t_img.size
     pool = len(ls.noise_normal) - n
     o1, o2, o3 = (int(v) for v in rng.integers(0, pool, size=3))
-    noise_r = ls.noise_normal[o1 : o1 + n].reshape(shape)
-    noise_i = ls.noise_normal[o2 : o2 + n].reshape(shape)
-    unif = ls.noise_uniform[o3 : o3 + n].reshape(shape)
     f = np.float32(cfg.incidence_floor)
-    with np.errstate(invalid="ignore", over="ignore"):
-        rng_m = t_img * rays.sec_el[:, None]  # slant range, inf where no hit
-        keep = rng_m <= np.float32(cfg.max_range_m)
-        keep &= rng_m >= np.float32(cfg.min_range_m)
-        # intensity = refl * (f + (1 - f) cos) / (1 + r / falloff) + noise, clipped
-        inten = cos_img * (1.0 - f)
-        inten += f
-        inten *= refl_img
-        rng_m *= np.float32(1.0 / cfg.range_falloff_m)
-        rng_m += 1.0
-        inten /= rng_m
-        inten += noise_i * np.float32(cfg.intensity_noise)  # the pools are read-only views
-        np.clip(inten, 0.0, 1.0, out=inten)
-        # dropout: u < p always, u < p_low for weak returns
-        keep &= unif >= np.float32(cfg.dropout_prob)
-        weak = inten < np.float32(cfg.low_intensity_threshold)
-        weak &= unif < np.float32(cfg.low_intensity_dropout_prob)
-        keep &= ~weak
-        t_noisy = noise_r * (np.float32(cfg.range_noise_m) * rays.cos_el)[:, None]
-        t_noisy += t_img
-        full = np.empty((4,) + shape, np.float32)
-        np.multiply(t_noisy, rays.cos_az[None, :], out=full[0])
-        np.multiply(t_noisy, rays.sin_az[None, :], out=full[1])
-        np.multiply(t_noisy, rays.tan_el[:, None], out=full[2])
-        full[3] = inten
-    idx = np.flatnonzero(keep)
+    consts = np.array(
+        [
+            cfg.max_range_m,
+            cfg.min_range_m,
+            np.float32(1.0) - f,
+            f,
+            1.0 / cfg.range_falloff_m,
+            cfg.intensity_noise,
+            cfg.dropout_prob,
+            cfg.low_intensity_threshold,
+            cfg.low_intensity_dropout_prob,
+        ],
+        np.float32,
+    )
+    full = np.empty((4, n), np.float32)
+    mat = np.empty(n, np.int8)
+    who = np.empty(n, np.int32)
+    k = returns_to_points(
+        t_img, code_img, int(b0), ls.code_reflectivity, ls.code_material,
+        t_obj, low, refl_pair, wall_cos, obj_pair, mat_o, who_o,
+        rays.sec_el, rays.cos_el, rays.sin_abs_el, rays.tan_el, rays.cos_az, rays.sin_az,
+        np.float32(cfg.range_noise_m) * rays.cos_el, ls.noise_normal, ls.noise_uniform, o1, o2, o3, consts,
+        full, mat, who,
+    )  # fmt: skip
     # (N, 4) as the transpose of a (4, N) array: each coordinate is contiguous, which
     # makes the column-wise work downstream (projection) about twice as fast.
-    pts = np.take(full.reshape(4, -1), idx, axis=1).T
-    if mat_img is None:
-        return pts
-    return Scan(pts, np.take(mat_img.reshape(-1), idx), np.take(who_img.reshape(-1), idx))
+    pts = np.ascontiguousarray(full[:, :k]).T
+    return Scan(pts, mat[:k].copy(), who[:k].copy())
 
 
 def scan(

@@ -363,8 +363,11 @@ def ground_hits(ls: LidarScene, sx: float, sy: float, sz: float, cw: np.ndarray,
     For each surface level (highest first) the ray's crossing of the plane ``z = level``
     is looked up in the code raster; ``RayTable``-style factors (1 = surface there is at
     least that high, inf = not) turn the look-up into a distance, and the smallest
-    distance over the levels is the first hit.
+    distance over the levels is the first hit. The per-ray work is one compiled pass
+    (:func:`sim.lidar_kernels.ground_image`); the per-beam set-up is done here.
     """
+    from sim.lidar_kernels import ground_image
+
     cfg, rays = ls.config, ls.rays
     if len(ls.levels_m) == 0:
         return None
@@ -378,39 +381,19 @@ def ground_hits(ls: LidarScene, sx: float, sy: float, sz: float, cw: np.ndarray,
     tan_b = tan_down[keep]
     res = cfg.ground_res_m
     hg, wg = ls.ground_codes.shape
-    flat_codes = ls.ground_codes.reshape(-1)
     cx = np.float32((sx - ls.ground_origin_xy_m[0]) / res)
     cy = np.float32((sy - ls.ground_origin_xy_m[1]) / res)
-    t_best = code_best = None
-    factors = _level_factors(ls.code_z_m, ls.levels_m, sz)
-    for level, factor in zip(ls.levels_m, factors, strict=True):
-        d = (sz - level) / tan_b  # (G,) horizontal distance to the plane z = level
-        if np.all(d <= 0):
-            continue
-        dcell = (np.maximum(d, 0.0) / res).astype(np.float32)[:, None]
-        reach = float(dcell.max()) + 2.0
-        inside = reach < min(cx, cy, wg - 1 - cx, hg - 1 - cy)
-        buf = dcell * cw[None, :]
-        buf += cx
-        col = buf.astype(np.int32)
-        np.multiply(dcell, sw[None, :], out=buf)
-        buf += cy
-        row = buf.astype(np.int32)
-        if not inside:  # near the raster's edge: clamp onto its void border
-            np.clip(col, 0, wg - 1, out=col)
-            np.clip(row, 0, hg - 1, out=row)
-        row *= wg
-        row += col
-        code = np.take(flat_codes, row)
-        dd = np.where(d > 0, d, np.inf).astype(np.float32)[:, None]
-        t = np.take(factor, code)
-        t *= dd
-        if t_best is None:
-            t_best, code_best = t, code
-        else:
-            closer = t < t_best
-            t_best = np.minimum(t_best, t)
-            code_best = np.where(closer, code, code_best)
-    if t_best is None:
+    d = (sz - ls.levels_m[:, None]) / tan_b[None, :]  # (L, G) distance to each plane z = level
+    active = ~np.all(d <= 0, axis=1)
+    if not active.any():
         return None
+    dcell = (np.maximum(d, 0.0) / res).astype(np.float32)
+    dd = np.where(d > 0, d, np.inf).astype(np.float32)
+    factors = np.stack(_level_factors(ls.code_z_m, ls.levels_m, sz))
+    t_best = np.empty((len(beams), len(cw)), np.float32)
+    code_best = np.empty((len(beams), len(cw)), np.uint8)
+    ground_image(
+        ls.ground_codes.reshape(-1), wg, hg, cx, cy, dcell, dd, active, factors,
+        cw, sw, t_best, code_best,
+    )  # fmt: skip
     return beams, t_best, code_best

@@ -1,0 +1,244 @@
+"""Compiled kernels of the simulated LiDAR and the BEV projection (numba).
+
+Each kernel does in one pass over the rays (or points) what a chain of NumPy
+array operations did before, with the same float32 operations in the same order,
+so scans and BEV images are bit-for-bit what the array code gave; only the
+temporaries and the ``ufunc.at`` scatters are gone:
+
+* :func:`ground_image`: the downward beams against the ground code raster, level
+  by level (see :func:`sim.lidar_scene.ground_hits`);
+* :func:`first_hits`: the first object hit of every ray (the minimum packed key,
+  see :func:`sim.prisms.beam_hits`);
+* :func:`returns_to_points`: ground and object hits merged, then range filter,
+  intensity, dropout and range noise, written as the scan's points (see
+  :mod:`sim.lidar`);
+* :func:`project_cells`: the BEV projection's max height, max intensity and
+  point count per cell (see :func:`sim.bev.project_points`).
+
+Compiled on first use and cached on disk (``cache=True``). Arrays are float32
+unless named otherwise; images are ``(B, A)`` range images, row-major.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True)
+def ground_image(
+    codes_flat, wg, hg, cx, cy, dcell, dd, active, factors, cw, sw, t_out, code_out
+):  # pragma: no cover - compiled
+    """Nearest ground crossing of every downward ray over the surface levels.
+
+    Args:
+        codes_flat: ``(Hg * Wg,)`` uint8 ground code raster, row-major.
+        wg, hg: raster width and height (cells).
+        cx, cy: float32 sensor position in raster cells.
+        dcell: ``(L, G)`` float32 horizontal distance (cells) to each level's plane.
+        dd: ``(L, G)`` float32 the same in metres (inf where the beam never meets it).
+        active: ``(L,)`` bool, levels some beam meets.
+        factors: ``(L, n_codes)`` float32 distance factors per code (see
+            :func:`sim.lidar_scene._level_factors`).
+        cw, sw: ``(A,)`` float32 world direction of each column.
+        t_out: ``(G, A)`` float32 written: the hit distance (inf = none).
+        code_out: ``(G, A)`` uint8 written: the surface code hit.
+    """
+    n_levels, n_g = dcell.shape
+    n_a = cw.shape[0]
+    first = True
+    for li in range(n_levels):
+        if not active[li]:
+            continue
+        fac = factors[li]
+        for g in range(n_g):
+            dc = dcell[li, g]
+            dl = dd[li, g]
+            for a in range(n_a):
+                col = np.int32(dc * cw[a] + cx)
+                row = np.int32(dc * sw[a] + cy)
+                col = min(max(col, 0), wg - 1)  # beyond the raster: its void border
+                row = min(max(row, 0), hg - 1)
+                code = codes_flat[row * wg + col]
+                t = fac[code] * dl
+                if first or t < t_out[g, a]:
+                    t_out[g, a] = t
+                    code_out[g, a] = code
+        first = False
+
+
+@numba.njit(cache=True)
+def first_hits(ray, key, keys):  # pragma: no cover - compiled
+    """``keys[ray[i]] = min(keys[ray[i]], key[i])`` for every hit (``np.minimum.at``)."""
+    for i in range(ray.shape[0]):
+        r = ray[i]
+        if key[i] < keys[r]:
+            keys[r] = key[i]
+
+
+@numba.njit(cache=True)
+def returns_to_points(
+    t_img,
+    code_img,
+    b0,
+    code_refl,
+    code_mat,
+    t_obj,
+    low,
+    refl_pair,
+    wall_cos,
+    obj_pair,
+    mat_o,
+    who_o,
+    sec_el,
+    cos_el,
+    sin_abs_el,
+    tan_el,
+    cos_az,
+    sin_az,
+    range_noise_b,
+    noise_normal,
+    noise_uniform,
+    o1,
+    o2,
+    o3,
+    consts,
+    pts,
+    mat_out,
+    who_out,
+):  # pragma: no cover - compiled
+    """Merge ground and object hits and turn the range image into points.
+
+    Args:
+        t_img: ``(B, A)`` float32 ground hit distance (inf = none), rows ``b0 ..``
+            ``b0 + len(code_img)`` from :func:`ground_image`, the others inf.
+        code_img: ``(G, A)`` uint8 ground code of rows ``b0 ..``.
+        code_refl, code_mat: ``(n_codes,)`` reflectivity (float32) and material.
+        t_obj, low: ``(B * A,)`` first object hit distance (float32, inf = none) and
+            the low word of its key (uint32 payload, see :func:`sim.prisms.beam_hits`);
+            empty when no object is hit.
+        refl_pair, wall_cos, obj_pair: per (piece, column) pair: reflectivity, wall
+            incidence cosine (float32) and piece index.
+        mat_o, who_o: per piece: material and agent index (-1 static).
+        sec_el, cos_el, sin_abs_el, tan_el: ``(B,)`` float32 beam trigonometry.
+        cos_az, sin_az: ``(A,)`` float32 column trigonometry (sensor frame).
+        range_noise_b: ``(B,)`` float32 range noise scale per beam.
+        noise_normal, noise_uniform: the scene's noise pools; o1, o2, o3 the scan's
+            offsets into them (range noise, intensity noise, dropout).
+        consts: ``(9,)`` float32: max range, min range, 1 - f, f, 1 / falloff,
+            intensity noise, dropout, weak threshold, weak dropout.
+        pts: ``(4, B * A)`` float32 written: x, y, z, intensity of the kept returns.
+        mat_out, who_out: ``(B * A,)`` int8 / int32 written: their labels.
+
+    Returns:
+        The number of returns kept (the first columns of ``pts``).
+    """
+    n_b, n_a = t_img.shape
+    n_g = code_img.shape[0]
+    has_obj = t_obj.shape[0] > 0
+    max_r, min_r, one_f, f, inv_fall = consts[0], consts[1], consts[2], consts[3], consts[4]
+    i_noise, p_drop, weak_thr, p_weak = consts[5], consts[6], consts[7], consts[8]
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    n = 0
+    for b in range(n_b):
+        g = b - b0
+        ground = 0 <= g < n_g
+        for a in range(n_a):
+            i = b * n_a + a
+            t = t_img[b, a]
+            if ground:
+                code = code_img[g, a]
+                refl = code_refl[code]
+                cosi = sin_abs_el[b]
+                mat = code_mat[code]
+            else:
+                refl = zero
+                cosi = zero
+                mat = 0
+            who = -1
+            if has_obj and t_obj[i] < t:
+                payload = np.int64(low[i])
+                pair = payload >> 8
+                beam = (payload >> 1) & 0x7F
+                t = t_obj[i]
+                refl = refl_pair[pair]
+                if payload & 1:
+                    cosi = sin_abs_el[beam]
+                else:
+                    cosi = wall_cos[pair] * cos_el[beam]
+                o = obj_pair[pair]
+                mat = mat_o[o]
+                who = who_o[o]
+            rng_m = t * sec_el[b]
+            if not (rng_m <= max_r and rng_m >= min_r):
+                continue
+            u = noise_uniform[o3 + i]
+            if not u >= p_drop:
+                continue
+            inten = cosi * one_f
+            inten += f
+            inten *= refl
+            rng_m *= inv_fall
+            rng_m += one
+            inten /= rng_m
+            inten += noise_normal[o2 + i] * i_noise
+            inten = min(max(inten, zero), one)
+            if inten < weak_thr and u < p_weak:
+                continue
+            tn = noise_normal[o1 + i] * range_noise_b[b]
+            tn += t
+            pts[0, n] = tn * cos_az[a]
+            pts[1, n] = tn * sin_az[a]
+            pts[2, n] = tn * tan_el[b]
+            pts[3, n] = inten
+            mat_out[n] = mat
+            who_out[n] = who
+            n += 1
+    return n
+
+
+@numba.njit(cache=True, inline="always")
+def _affine(x, y, z, c):  # pragma: no cover - compiled
+    """``c[0] x + c[1] y + c[2] z + c[3]`` in float32, zero terms skipped (as
+    :func:`sim.bev._affine`)."""
+    out = np.float32(0.0)
+    started = False
+    if c[0] != 0.0:
+        out = x * c[0]
+        started = True
+    if c[1] != 0.0:
+        out = out + y * c[1] if started else y * c[1]
+        started = True
+    if c[2] != 0.0:
+        out = out + z * c[2] if started else z * c[2]
+    return out + c[3]
+
+
+@numba.njit(cache=True)
+def project_cells(x, y, z, inten, cu, cv, ch, inv_imax, n, out_h, out_i, count):  # pragma: no cover
+    """Per padded cell: max height, max intensity and point count of a cloud.
+
+    Args:
+        x, y, z, inten: ``(N,)`` float32 point coordinates (any frame) and intensity.
+        cu, cv, ch: ``(4,)`` float32 affine rows: padded column, padded row and
+            normalized height of a point (see :func:`sim.bev._cells`).
+        inv_imax: float32 ``1 / intensity_max``.
+        n: grid cells per side (the padded grid has ``n + 2``).
+        out_h, out_i: ``((n + 2) ** 2,)`` float32 maxima, updated in place.
+        count: ``((n + 2) ** 2,)`` int64 point counts, updated in place.
+    """
+    hi = np.float32(n + 1.0)
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    for k in range(x.shape[0]):
+        u = min(max(_affine(x[k], y[k], z[k], cu), zero), hi)
+        v = min(max(_affine(x[k], y[k], z[k], cv), zero), hi)
+        idx = np.int32(v) * np.int32(n + 2) + np.int32(u)
+        h = min(max(_affine(x[k], y[k], z[k], ch), zero), one)
+        it = min(max(inten[k] * inv_imax, zero), one)
+        if h > out_h[idx]:
+            out_h[idx] = h
+        if it > out_i[idx]:
+            out_i[idx] = it
+        count[idx] += 1
