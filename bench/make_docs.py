@@ -1,0 +1,525 @@
+"""Fill the result tables of README.md and docs/*.md from bench/results/*.json.
+
+Every number in the README and in docs/results.md is written by this script, so a
+figure appears once, in its JSON, and the pages cannot disagree with it. A Markdown
+file asks for a table with a pair of marker comments::
+
+    <!-- BEGIN results:closed_loop -->
+    (this script writes the table here; edits between the markers are overwritten)
+    <!-- END results:closed_loop -->
+
+and the script replaces what lies between them with ``RENDERERS["closed_loop"]()``.
+A marker with a name that is not registered is an error that lists the known names.
+
+Usage::
+
+    python bench/make_docs.py            # rewrite README.md and docs/*.md (make docs)
+    python bench/make_docs.py --check    # exit 1 and show the diff if they are stale
+    python bench/make_docs.py --list     # the registered tables and their JSON files
+
+Adding a table (a new checkpoint's evaluation, a closed-loop planner, a speed figure):
+
+1. Write the JSON under ``bench/results/`` with the command that makes it (``drogon-sim
+   evaluate --json``, ``closed-loop --json``, ``bench --json`` ...).
+2. Add one function here that reads it with :func:`load` and returns Markdown, and
+   register it under a name with ``@renderer("name", "file.json", ...)``. Format figures
+   with the helpers below (:func:`num`, :func:`pct`, :func:`pair`, :func:`md_table`);
+   :func:`eval_table` already renders any ``drogon-sim evaluate --json`` file and
+   :func:`suite_rows` any ``closed-loop --json`` file.
+3. Put the two marker comments where the table belongs (README.md or a docs/ page),
+   run ``make docs`` and commit the JSON, the script and the pages together.
+   ``tests/bench/test_make_docs.py`` fails while the committed pages are stale.
+
+Renderers only format: no figure is computed from anything but its JSON, and the
+text around a table says where the JSON comes from instead of repeating its numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import json
+import re
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from functools import cache
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "bench" / "results"
+PAGES = ("README.md", "docs/*.md")
+"""Markdown files (globs relative to the repository root) that may hold markers."""
+
+MARKER = re.compile(
+    r"(?P<begin><!-- BEGIN results:(?P<name>[\w-]+) -->\n)(?P<body>.*?)(?P<end><!-- END results:(?P=name) -->)",
+    re.DOTALL,
+)
+
+
+# ----------------------------------------------------------------------------- registry
+
+
+class Renderer:
+    """A registered table: its function and the JSON files it reads.
+
+    Attributes:
+        name: the marker name, ``<!-- BEGIN results:NAME -->``.
+        sources: JSON files under bench/results that the table is made from.
+        fn: returns the table as Markdown (no trailing newline needed).
+    """
+
+    def __init__(self, name: str, sources: tuple[str, ...], fn: Callable[[], str]) -> None:
+        self.name, self.sources, self.fn = name, sources, fn
+
+    def __call__(self) -> str:
+        return self.fn().rstrip("\n") + "\n"
+
+
+RENDERERS: dict[str, Renderer] = {}
+"""Marker name -> renderer; extend with :func:`renderer`."""
+
+
+def renderer(name: str, *sources: str) -> Callable[[Callable[[], str]], Callable[[], str]]:
+    """Register ``fn`` as the table ``name``, made from ``sources`` (bench/results files)."""
+
+    def register(fn: Callable[[], str]) -> Callable[[], str]:
+        if name in RENDERERS:
+            raise ValueError(f"table {name!r} is registered twice")
+        RENDERERS[name] = Renderer(name, sources, fn)
+        return fn
+
+    return register
+
+
+@cache
+def load(name: str) -> dict:
+    """``bench/results/<name>`` parsed (a missing file is an error naming it)."""
+    path = RESULTS / name
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist; the table that reads it cannot be made")
+    return json.loads(path.read_text())
+
+
+# ----------------------------------------------------------------------------- formatting
+
+
+def num(x: float | None, digits: int | None = None) -> str:
+    """A figure: ``digits`` decimals, or as many as it deserves (12,345 / 123 / 12.3 / 1.23)."""
+    if x is None:
+        return "-"
+    if digits is not None:
+        return f"{x:,.{digits}f}"
+    a = abs(x)
+    if a >= 1000:
+        return f"{x:,.0f}"
+    if a >= 100:
+        return f"{x:.0f}"
+    if a >= 10:
+        return f"{x:.1f}"
+    if a >= 1:
+        return f"{x:.2f}"
+    return f"{x:.3f}"
+
+
+def pct(x: float | None, digits: int = 1) -> str:
+    """A fraction as a percentage: 0.055 -> ``5.5%``."""
+    return "-" if x is None else f"{100.0 * x:.{digits}f}%"
+
+
+def pair(a: float, b: float, digits: int = 2) -> str:
+    """Two figures as ``a / b`` (ADE / FDE)."""
+    return f"{a:.{digits}f} / {b:.{digits}f}"
+
+
+def md_table(header: Sequence[str], rows: Iterable[Sequence[str]], align: str = "") -> str:
+    """A Markdown table; ``align`` is one letter per column, ``l`` or ``r`` (default l)."""
+    align = align or "l" * len(header)
+    sep = ["---:" if a == "r" else "---" for a in align]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(sep) + "|"]
+    for row in rows:
+        cells = [str(c).replace("|", "\\|").replace("\n", " ") for c in row]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- shared tables
+
+HORIZONS_S = ("1.0", "2.0", "3.0", "4.0")
+
+
+def eval_table(results: dict, table: str | None = None, map_column: bool = True) -> str:
+    """ADE / FDE per horizon, intention accuracy and mAP of ``drogon-sim evaluate --json``.
+
+    Args:
+        results: label -> metrics, as the evaluate JSON holds them.
+        table: ``single`` or ``multi`` to keep the rows of that table only; None for all.
+        map_column: add the intention mAP column.
+    """
+    header = ["method"] + [f"ADE / FDE {h} s" for h in HORIZONS_S] + ["intention acc."]
+    header += ["intention mAP"] if map_column else []
+    rows = []
+    for label, r in results.items():
+        if table is not None and table not in r["tables"]:
+            continue
+        row = [label] + [pair(r["ade_m"][h], r["fde_m"][h]) for h in HORIZONS_S]
+        row.append(pct(r["intention_accuracy"]))
+        row += [pct(r["intention_map"])] if map_column else []
+        rows.append(row)
+    return md_table(header, rows, "l" + "r" * (len(header) - 1))
+
+
+PREDICTOR_ORDER = {"none": 0, "const-vel": 1, "drogon": 2, "oracle": 3}
+
+
+def suite_rows(*files: str, key: str = "table") -> list[dict]:
+    """The rows of ``closed-loop --json`` files together, blind planner first, by predictor."""
+    rows = [row for f in files for row in load(f)[key]]
+    return sorted(
+        rows,
+        key=lambda r: (
+            r["planner"] != "idm",
+            PREDICTOR_ORDER.get(r["predictor"], 9),
+            r.get("scenario", ""),
+        ),
+    )
+
+
+def suite_table(rows: list[dict], by_scenario: bool = False) -> str:
+    """Closed-loop metrics, one row per (planner, predictor[, scenario])."""
+    header = ["planner", "predictor"] + (["scenario"] if by_scenario else [])
+    header += ["episodes", "collision", "at-fault", "progress", "completed"]
+    header += ["time to goal s", "min TTC s (median)", "comfort", "score"]
+    body = []
+    for r in rows:
+        cells = [r["planner"], r["predictor"]] + ([r["scenario"]] if by_scenario else [])
+        cells += [f"{r['episodes']:.0f}", pct(r["collision"]), pct(r["at_fault_collision"])]
+        cells += [num(r["route_progress"], 2), pct(r["route_completion"])]
+        cells += [num(r.get("time_to_goal_s"), 1), num(r["min_ttc_s"], 2), pct(r["comfort"])]
+        cells.append(num(r["score"], 3))
+        body.append(cells)
+    return md_table(header, body, "l" * (len(header) - 9) + "r" * 9)
+
+
+# ----------------------------------------------------------------------------- the tables
+
+
+@renderer("headline", "ablation_small.json", "closed_loop_suite.json", "closed_loop_drogon100.json")
+def headline() -> str:
+    """Open loop (held-out synthetic intersections) beside closed loop, per predictor."""
+    ev = load("ablation_small.json")
+    closed = {
+        r["predictor"]: r
+        for r in suite_rows("closed_loop_suite.json", "closed_loop_drogon100.json")
+    }
+    lines = [
+        ("IDM planner, no prediction", None, "none"),
+        ("Const-Vel", "Const-Vel", "const-vel"),
+        ("DROGON-Prob-20 (shipped)", "DROGON-Prob-20", "drogon"),
+        ("Oracle (true futures)", None, "oracle"),
+    ]
+    body = []
+    for label, ev_key, pred in lines:
+        r, c = ev.get(ev_key) if ev_key else None, closed[pred]
+        body.append(
+            [
+                label,
+                pair(r["ade_m"]["4.0"], r["fde_m"]["4.0"]) if r else "-",
+                pct(r["intention_accuracy"]) if r else "-",
+                pct(c["collision"]),
+                pct(c["route_completion"]),
+                num(c["score"], 3),
+            ]
+        )
+    header = ["predictor", "ADE / FDE 4 s (m)", "intention acc.", "collision", "completed"]
+    return md_table(header + ["score"], body, "lrrrrr")
+
+
+@renderer("dataset", "stats_synth48.json")
+def dataset() -> str:
+    """``drogon-sim stats --json`` of the training dataset."""
+    s = load("stats_synth48.json")
+    classes = ", ".join(
+        f"{k} {v:,}" for k, v in sorted(s["tracks_per_class"].items(), key=lambda kv: -kv[1])
+    )
+    d = s["track_duration_s"]
+    zones = " / ".join(f"{v:,}" for _, v in sorted(s["zone_labels"].items()))
+    rows = [
+        (
+            "Scenarios / intersections / episodes",
+            f"{s['scenarios']} / {s['intersections']} / {s['episodes']}",
+        ),
+        (f"Frames ({s['sampling_rate_hz']:.0f} Hz)", f"{s['frames']:,}"),
+        ("Tracks", f"{s['tracks']:,}: {classes}"),
+        (
+            "Track duration mean / median / max",
+            f"{d['mean']:.1f} / {d['median']:.1f} / {d['max']:.1f} s",
+        ),
+        ("Samples (scene windows)", f"{s['samples']:,}"),
+        ("Agent samples", f"{s['agent_samples']:,}"),
+        ("Zone labels 0 / 1 / 2 / 3 / 4 (ego-relative)", zones),
+        (
+            "Collisions / conflicts (PET < 2 s) / near misses (gap < 1 m)",
+            f"{s['collisions']} / {s['conflicts']} / {s['near_misses']}",
+        ),
+    ]
+    return md_table(["", ""], rows)
+
+
+@renderer("open_loop_single", "ablation_small.json")
+def open_loop_single() -> str:
+    """Single-modal table of the shipped checkpoint and the ablations."""
+    return eval_table(load("ablation_small.json"), "single")
+
+
+@renderer("open_loop_multi", "ablation_small.json")
+def open_loop_multi() -> str:
+    """Best-of-20 table of the shipped checkpoint and the ablations."""
+    return eval_table(load("ablation_small.json"), "multi")
+
+
+@renderer("finetune", "finetune_compare.json")
+def finetune() -> str:
+    """Finetune vs scratch vs zero-shot on a held-out junction family."""
+    return eval_table(load("finetune_compare.json")["results"], map_column=False)
+
+
+@renderer("finetune_runs", "finetune_compare.json")
+def finetune_runs() -> str:
+    """The runs behind :func:`finetune`: data, start, frozen stages, steps, samples, lr."""
+    rows = []
+    for label, r in load("finetune_compare.json")["runs"].items():
+        data = r["data"].replace(str(ROOT) + "/", "")
+        if r["exclude_controls"]:
+            data += " minus " + ", ".join(r["exclude_controls"])
+        start = Path(r["init_from"]).name if r["init_from"] else "random"
+        frozen = ", ".join(r["frozen"]) or "-"
+        rows.append(
+            [
+                label,
+                data,
+                start,
+                frozen,
+                f"{r['step']:,}",
+                f"{r['train_samples']:,}",
+                f"{r['lr']:g}",
+            ]
+        )
+    header = ["run", "trained on", "start", "frozen", "steps", "train samples", "peak lr"]
+    return md_table(header, rows, "llllrrr")
+
+
+PAPER_ETHUCY_AVG_M = (0.41, 0.65)
+"""DROGON's ETH/UCY average minADE / minFDE (m, best-of-20) as Choi et al. (CoRL 2020) report it."""
+
+
+@renderer("ethucy", "ethucy_drogon_e.json")
+def ethucy() -> str:
+    """DROGON-E vs Const-Vel per left-out ETH/UCY scene (minADE / minFDE), the paper's average."""
+    e = load("ethucy_drogon_e.json")
+    names = list(e["columns"])
+    by_scene = [{r["scene"]: r for r in e["columns"][n]} for n in names]
+    rows = []
+    for scene in by_scene[0]:
+        cells = [scene] + [pair(col[scene]["ade_m"], col[scene]["fde_m"]) for col in by_scene]
+        cells.append(f"{by_scene[0][scene]['num_peds']:,}")
+        rows.append(cells)
+    rows.append(["average in the paper (DROGON)", pair(*PAPER_ETHUCY_AVG_M)] + ["-"] * len(names))
+    return md_table(["scene", *names, "pedestrians"], rows, "l" + "r" * (len(names) + 1))
+
+
+@renderer("closed_loop", "closed_loop_suite.json", "closed_loop_drogon100.json")
+def closed_loop() -> str:
+    """Planners x predictors, both presets together."""
+    return suite_table(suite_rows("closed_loop_suite.json", "closed_loop_drogon100.json"))
+
+
+@renderer("closed_loop_by_scenario", "closed_loop_suite.json", "closed_loop_drogon100.json")
+def closed_loop_by_scenario() -> str:
+    """Planners x predictors per preset."""
+    rows = suite_rows("closed_loop_suite.json", "closed_loop_drogon100.json", key="by_scenario")
+    return suite_table(rows, by_scenario=True)
+
+
+@renderer("closed_loop_setup", "closed_loop_suite.json", "closed_loop_drogon100.json")
+def closed_loop_setup() -> str:
+    """The suites' settings (they must agree, or the rows are not comparable)."""
+    keys = ("episodes", "seed", "replan_hz", "num_samples", "horizon_steps", "env", "scenarios")
+    configs = [
+        {k: load(f)["config"][k] for k in keys}
+        for f in ("closed_loop_suite.json", "closed_loop_drogon100.json")
+    ]
+    if any(c != configs[0] for c in configs):
+        raise ValueError(f"the closed-loop suites ran with different settings: {configs}")
+    c = configs[0]
+    rows = [
+        ("presets", ", ".join(c["scenarios"])),
+        ("episodes per preset (same seeds for every pair)", f"{c['episodes']} (seed {c['seed']})"),
+        ("episode time limit", f"{c['env'].get('time_limit_s', '-')} s"),
+        (
+            "replanning",
+            f"{c['replan_hz']:g} Hz, K = {c['num_samples']} samples, {c['horizon_steps']} steps ahead",
+        ),
+    ]
+    return md_table(["setting", "value"], rows)
+
+
+@renderer("bench", "bench.json")
+def bench() -> str:
+    """``drogon-sim bench --json``: every benchmark in one run, with its goal."""
+    b = load("bench.json")
+    rows = []
+    for r in b["rows"]:
+        unit = f" {r['unit']}" if r["unit"] else ""
+        value = "-" if r["value"] is None else num(r["value"]) + unit
+        if r["baseline_value"] is not None:
+            baseline = f"{num(r['baseline_value'])}{unit} ({r['baseline']})"
+        else:
+            baseline = r["baseline"] or "-"
+        ratio = "-" if r["ratio"] is None else f"{r['ratio']:.2f}x"
+        met = {True: "met", False: "missed", None: "-"}[r["met"]]
+        rows.append([r["bench"], r["measures"], value, baseline, ratio, r["goal"] or "-", met])
+    m = b["machine"]
+    header = [
+        "benchmark",
+        "what it measures",
+        "value (median)",
+        "baseline (same run)",
+        "ratio",
+        "goal",
+        "met",
+    ]
+    caption = (
+        f"\n\n`drogon-sim bench` ({b['sizes']} sizes), {b['created']}: {m['cpu']}, {m['cores']} cores, "
+        f"Python {m['python']}, torch {m['torch']}; {num(b['total_wall_s'])} s in all. Ratio: value / "
+        "baseline, except for latency, where it is baseline / value (the speed-up)."
+    )
+    return md_table(header, rows, "llrlrll") + caption
+
+
+@renderer("bench_inference", "bench.json")
+def bench_inference() -> str:
+    """DROGON latency by agent count, Stage 1 shared vs the per-agent loop (bench.json details)."""
+    threads = load("bench.json")["details"]["inference"]["threads"]
+    rows = []
+    for t, runs in sorted(threads.items()):
+        for r in runs:
+            rows.append(
+                [
+                    t,
+                    str(r["agents"]),
+                    num(r["shared_ms"], 1),
+                    num(r["per_agent_loop_ms"], 1),
+                    f"{r['speedup']:.1f}x",
+                ]
+            )
+    header = ["threads", "agents", "Stage 1 shared (ms)", "per-agent loop (ms)", "speed-up"]
+    return md_table(header, rows, "rrrrr")
+
+
+@renderer("soak_env", "soak_env.json")
+def soak_env() -> str:
+    """``bench/soak_env.py``: resident memory over many closed-loop episodes."""
+    s = load("soak_env.json")
+    rows = [
+        ("episodes / steps", f"{s['episodes']:,} / {s['steps']:,}"),
+        ("wall time", f"{num(s['wall_s'])} s"),
+        (
+            f"RSS after {s['args']['burn_in']} burn-in episodes -> last",
+            f"{s['rss_after_burn_in_mb']:.1f} -> {s['rss_last_mb']:.1f} MiB",
+        ),
+        ("RSS slope", f"{s['slope_mb_per_100_episodes']:.2f} MiB per 100 episodes"),
+    ]
+    return md_table(["closed-loop soak", f"`{s['args']['scenario']}`"], rows)
+
+
+@renderer("soak_generate", "soak_generate.json")
+def soak_generate() -> str:
+    """``bench/soak_generate.py``: RSS and open files over many generated episodes."""
+    s = load("soak_generate.json")
+    rows = [
+        ("episodes / frames / samples", f"{s['episodes']:,} / {s['frames']:,} / {s['samples']:,}"),
+        ("wall time", f"{num(s['wall_s'])} s"),
+        (
+            "RSS after burn-in -> last",
+            f"{s['rss_after_burn_in_mb']:.1f} -> {s['rss_last_mb']:.1f} MiB",
+        ),
+        ("RSS slope", f"{s['slope_mb_per_100_episodes']:.2f} MiB per 100 episodes"),
+        (
+            "open file descriptors after burn-in / last",
+            f"{s['open_fds_after_burn_in']} / {s['open_fds_last']}",
+        ),
+    ]
+    return md_table(["generation soak", ""], rows)
+
+
+# ----------------------------------------------------------------------------- filling pages
+
+
+def pages(root: Path = ROOT) -> list[Path]:
+    """The Markdown files that may hold markers, sorted."""
+    return sorted({p for pattern in PAGES for p in root.glob(pattern)})
+
+
+def fill(text: str, where: str = "") -> str:
+    """``text`` with every marked block rewritten by its renderer."""
+
+    def replace(m: re.Match) -> str:
+        name = m["name"]
+        if name not in RENDERERS:
+            raise KeyError(
+                f"{where}: unknown table {name!r} in a results marker; known: {sorted(RENDERERS)}"
+            )
+        return m["begin"] + RENDERERS[name]() + m["end"]
+
+    begins = len(re.findall(r"<!-- BEGIN results:", text))
+    out, n = MARKER.subn(replace, text)
+    if n != begins:
+        raise ValueError(f"{where}: {begins} BEGIN results markers but {n} matched END markers")
+    return out
+
+
+def stale(root: Path = ROOT) -> dict[Path, tuple[str, str]]:
+    """Pages whose marked blocks differ from a fresh rendering: path -> (now, rendered)."""
+    out = {}
+    for path in pages(root):
+        now = path.read_text()
+        new = fill(now, str(path.relative_to(root)))
+        if new != now:
+            out[path] = (now, new)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument(
+        "--check", action="store_true", help="exit 1 (with the diff) if a page is stale"
+    )
+    ap.add_argument("--list", action="store_true", help="list the registered tables")
+    args = ap.parse_args(argv)
+    if args.list:
+        for r in RENDERERS.values():
+            print(f"{r.name:26s} {', '.join(r.sources)}")
+        return 0
+    changed = stale()
+    for path, (now, new) in changed.items():
+        rel = str(path.relative_to(ROOT))
+        if args.check:
+            sys.stdout.writelines(
+                difflib.unified_diff(
+                    now.splitlines(True), new.splitlines(True), rel, rel + " (rendered)"
+                )
+            )
+        else:
+            path.write_text(new)
+            print(f"wrote {rel}")
+    if args.check and changed:
+        print(
+            f"\n{len(changed)} page(s) out of date with bench/results; run `make docs`",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

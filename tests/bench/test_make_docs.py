@@ -1,0 +1,70 @@
+"""``bench/make_docs.py``: the committed pages match bench/results, and bad markers fail."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def make_docs():
+    spec = importlib.util.spec_from_file_location("make_docs", ROOT / "bench" / "make_docs.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_committed_pages_are_up_to_date(make_docs):
+    stale = make_docs.stale()
+    assert not stale, (
+        f"{sorted(str(p.relative_to(ROOT)) for p in stale)} differ from bench/results; "
+        "run `make docs`"
+    )
+
+
+def test_every_table_is_used_and_reads_existing_json(make_docs):
+    text = "".join(p.read_text() for p in make_docs.pages())
+    for name, r in make_docs.RENDERERS.items():
+        assert f"<!-- BEGIN results:{name} -->" in text, f"table {name!r} is on no page"
+        for source in r.sources:
+            assert (make_docs.RESULTS / source).is_file(), (name, source)
+    assert "<!-- BEGIN results:headline -->" in (ROOT / "README.md").read_text()
+
+
+def test_fill_rewrites_only_between_markers(make_docs):
+    name = next(iter(make_docs.RENDERERS))
+    page = f"before\n<!-- BEGIN results:{name} -->\nold 1.23\n<!-- END results:{name} -->\nafter\n"
+    out = make_docs.fill(page, "page.md")
+    assert out.startswith(f"before\n<!-- BEGIN results:{name} -->\n")
+    assert out.endswith(f"<!-- END results:{name} -->\nafter\n")
+    assert "old 1.23" not in out and make_docs.RENDERERS[name]() in out
+    assert make_docs.fill(out, "page.md") == out  # a second run changes nothing
+
+
+def test_unknown_and_unclosed_markers_are_errors(make_docs):
+    with pytest.raises(KeyError, match=r"page.md: unknown table 'nope'.*known: \["):
+        make_docs.fill("<!-- BEGIN results:nope -->\n<!-- END results:nope -->\n", "page.md")
+    with pytest.raises(ValueError, match="1 BEGIN results markers but 0 matched END"):
+        make_docs.fill("<!-- BEGIN results:bench -->\nno end\n", "page.md")
+    with pytest.raises(ValueError, match="registered twice"):
+        make_docs.renderer("bench")(lambda: "")
+
+
+def test_formatting_helpers(make_docs):
+    assert [make_docs.num(x) for x in (12345.6, 123.4, 12.34, 1.234, 0.1234)] == [
+        "12,346",
+        "123",
+        "12.3",
+        "1.23",
+        "0.123",
+    ]
+    assert make_docs.num(None) == "-" and make_docs.num(0.80833, 3) == "0.808"
+    assert make_docs.pct(0.055) == "5.5%" and make_docs.pair(1.2216, 2.8912) == "1.22 / 2.89"
+    assert (
+        make_docs.md_table(["a", "b"], [["x|y", "2"]], "lr")
+        == "| a | b |\n|---|---:|\n| x\\|y | 2 |"
+    )
