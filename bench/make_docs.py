@@ -231,7 +231,15 @@ def headline() -> str:
             ]
         )
     header = ["predictor", "ADE / FDE 4 s (m)", "intention acc.", "collision", "completed"]
-    return md_table(header + ["score"], body, "lrrrrr")
+    c = load("closed_loop_suite.json")["config"]
+    caption = (
+        f"\n\nOpen loop: best of 20 on the held-out test intersections of "
+        f"`{load('stats_synth48.json')['dataset']}`. Closed loop: the prediction-aware planner "
+        f"(IDM for the first row), {c['episodes']} seeded episodes on each of "
+        f"{', '.join(f'`{x}`' for x in c['scenarios'])}, replanning at {c['replan_hz']:g} Hz "
+        f"with K = {c['num_samples']} samples."
+    )
+    return md_table(header + ["score"], body, "lrrrrr") + caption
 
 
 @renderer("dataset", "stats_synth48.json")
