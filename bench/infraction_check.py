@@ -20,6 +20,7 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import logging  # noqa: E402
+import subprocess  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -65,7 +66,19 @@ def main() -> None:
         env={"action": "target_speed"},
         planner_kwargs={"policy": {"model": RandomTargetSpeed(seed=args.seed)}},
     )
-    out = {"args": vars(args), "reference": run_suite(ref), "random_target_speed": run_suite(rnd)}
+    git = subprocess.run(
+        ["git", "log", "-1", "--format=%H"], capture_output=True, text=True, check=False
+    ).stdout.strip()
+    dirty = subprocess.run(
+        ["git", "status", "--short", "envs/"], capture_output=True, text=True, check=False
+    ).stdout.split("\n")
+    out = {
+        "args": vars(args),
+        "commit": git,
+        "uncommitted_envs_files": [d for d in dirty if d],
+        "reference": run_suite(ref),
+        "random_target_speed": run_suite(rnd),
+    }
     out["random_target_speed"]["config"]["planner_kwargs"] = {"policy": "RandomTargetSpeed"}
     for name in ("reference", "random_target_speed"):
         r = out[name]
