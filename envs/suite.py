@@ -282,7 +282,9 @@ def _run_multi_task(task: Task, cfg: SuiteConfig, t0: float) -> list[dict]:
     predictor = _predictor_for(task.predictor, cfg)
     kw = cfg.planner_kwargs.get(task.planner, {})
     planners = {a: make_planner(task.planner, **kw) for a in env.possible_agents}
-    # Each ego's predictions come from the single-ego wrapper around its slot.
+    # Each ego's predictions come from the single-ego wrapper around its slot; the
+    # parallel env steps every ego at once, so the wrapper's augmentation is called
+    # directly instead of through its step().
     wrap = {
         a: PredictionObservation(
             env.slots[a],
