@@ -176,27 +176,121 @@ class PredictionPlannerParams:
     """Parameters of :class:`PredictionAwarePlanner`.
 
     Attributes:
-        accels_mps2: candidate constant accelerations.
+        accels_mps2: comfortable target accelerations of the candidate profiles.
+        emergency_accels_mps2: harder braking, tried only when no comfortable
+            profile is safe; reached without the jerk limit.
         horizon_steps: 10 Hz steps scored (<= the prediction horizon).
         safety_margin_m: extra clearance between the ego's and an agent's discs.
         max_risk: highest acceptable collision probability of a profile.
         ignore_behind_m: agents this far behind the ego's centre that drive the
             same way (followers) are not scored.
+        jerk_up_mps3, jerk_down_mps3: how fast the commanded acceleration may rise
+            and fall between steps (and in the candidate profiles).
+        max_lat_accel_mps2, max_yaw_rate_radps: curve speed: the ego slows so that
+            on the path ahead ``v^2 kappa`` and ``v kappa`` stay below these.
+        curve_decel_mps2: deceleration assumed to reach a curve's speed.
+        yellow_decel_mps2: on yellow the ego stops only if this deceleration suffices.
+        emergency_within_s: emergency braking is tried only if every comfortable
+            profile conflicts within this time.
+        dt_s: the decision period (one env step).
     """
 
-    accels_mps2: tuple[float, ...] = (-6.0, -4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0)
+    accels_mps2: tuple[float, ...] = (-4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0)
+    emergency_accels_mps2: tuple[float, ...] = (-6.0, -8.0)
     horizon_steps: int = 30
     safety_margin_m: float = 1.0
     max_risk: float = 0.1
     ignore_behind_m: float = 2.0
+    jerk_up_mps3: float = 2.5
+    jerk_down_mps3: float = 3.5
+    max_lat_accel_mps2: float = 2.5
+    max_yaw_rate_radps: float = 0.6
+    curve_decel_mps2: float = 2.0
+    yellow_decel_mps2: float = 3.0
+    emergency_within_s: float = 1.0
+    dt_s: float = 0.1
 
 
 def _disc_offsets(length: np.ndarray) -> np.ndarray:
     return np.asarray(length, np.float64)[..., None] * np.array([-1 / 3, 0.0, 1 / 3])
 
 
+def curve_speed_accel(obs: dict, v: float, p: PredictionPlannerParams) -> float:
+    """Acceleration that keeps the ego within the curve speed of the path ahead.
+
+    The path's curvature ``kappa`` (heading change between neighbouring segments) gives a speed
+    ``v_i = min(sqrt(a_lat / kappa), w_max / kappa)`` at each point ``d_i`` ahead;
+    the ego may drive ``sqrt(v_i^2 + 2 b d_i)`` now (``b`` = ``curve_decel_mps2``)
+    and is steered towards the lowest such speed with a 1 s time constant:
+    ``min_i (sqrt(v_i^2 + 2 b d_i) - v) / 1 s``; +inf when no bend binds.
+    """
+    path = obs["path"].astype(np.float64)
+    d = np.diff(path, axis=0)
+    seg = np.hypot(d[:, 0], d[:, 1])
+    ok = seg > 1e-6
+    if ok.sum() < 3:
+        return math.inf
+    d, seg = d[ok], seg[ok]
+    h = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    s_mid = np.cumsum(seg) - 0.5 * seg
+    kappa = np.maximum(np.abs(np.diff(h)) / np.maximum(np.diff(s_mid), 1e-6), 1e-9)
+    v_c = np.minimum(np.sqrt(p.max_lat_accel_mps2 / kappa), p.max_yaw_rate_radps / kappa)
+    dist = np.maximum(s_mid[:-1], 0.0)
+    v_allow = float(np.min(np.sqrt(v_c**2 + 2.0 * p.curve_decel_mps2 * dist)))
+    return v_allow - v if v_allow < v + 2.0 else math.inf
+
+
+def acc_accel(v: float, v0: float, gap_m: float | None, v_lead: float, p: IdmParams) -> float:
+    """The ACC model of Kesting, Treiber and Helbing (2010, "Enhanced intelligent
+    driver model to access the impact of driving strategies on traffic capacity",
+    Phil. Trans. R. Soc. A 368): IDM, blended with the constant-acceleration heuristic
+    (CAH, the leader's acceleration taken as 0) where IDM over-reacts, e.g. to a car
+    cutting in ahead at the ego's speed. Coolness ``c = 0.99``."""
+    a_idm = idm_accel(v, v0, gap_m, v_lead, p)
+    if gap_m is None:
+        return a_idm
+    s = max(gap_m, 0.1)
+    a_cah = 0.0 if v <= v_lead else -((v - v_lead) ** 2) / (2.0 * s)
+    if a_idm >= a_cah:
+        return a_idm
+    b, c = p.comfort_decel_mps2, 0.99
+    a = (1 - c) * a_idm + c * (a_cah + b * math.tanh((a_idm - a_cah) / b))
+    return float(np.clip(a, -p.max_decel_mps2, p.accel_mps2))
+
+
 class PredictionAwarePlanner(Planner):
-    """Scores speed profiles against predicted futures (see the module docstring)."""
+    """Jerk-limited speed profiles scored against every weighted predicted future.
+
+    Algorithm, at every decision (10 Hz):
+
+    1. **Cap.** ``a_cap = min(IDM, curve)``: IDM's acceleration towards the lane's
+       limit behind the in-lane leader and in front of a red light (on yellow the
+       light counts only if the ego can still stop at ``yellow_decel_mps2``), and
+       :func:`curve_speed_accel`, which slows the ego before bends so that lateral
+       acceleration and yaw rate stay within comfort.
+    2. **Candidates.** For every target acceleration in ``accels_mps2`` a speed
+       profile over ``horizon_steps`` that moves the acceleration from the last
+       command to the target at ``jerk_up_mps3`` / ``jerk_down_mps3``, never
+       reverses and never exceeds the lane's limit; the ego's centres along the
+       route follow from it (three discs along the body).
+    3. **Risk.** For each agent and each of its K predicted samples (agents
+       without a valid prediction keep their velocity): whether any disc of the
+       agent comes within ``safety_margin_m`` of any disc of the ego at the same
+       time step. A profile's risk is ``1 - prod_agents (1 - sum_k w_k hit_k)``,
+       the probability under the predictor's sample weights that some agent
+       conflicts. Followers (behind, same direction) are not scored: braking for
+       them would only invite a rear-end collision. Agents whose predicted
+       swept box never nears the ego's are skipped.
+    4. **Choice.** The fastest candidate with risk <= ``max_risk``, capped by
+       ``a_cap``. If none is safe, the emergency targets are scored too (reached
+       at once) if every comfortable profile conflicts within
+       ``emergency_within_s``; the least risky profile is taken, on ties the one
+       whose first conflict comes latest (it leaves the most time to resolve it),
+       then the faster.
+    5. **Command.** The chosen target is approached at the jerk limits, except
+       emergency braking and a cap below ``-jerk_down_mps3 * dt`` of the last
+       command, which apply at once.
+    """
 
     name = "prediction"
     needs_predictions = True
@@ -207,9 +301,52 @@ class PredictionAwarePlanner(Planner):
         self.params = params or PredictionPlannerParams()
         self.idm = IdmPlanner(idm)
         self.last_risks: dict[float, float] = {}
+        self.last_soon_risks: dict[float, float] = {}
+        self.last_first_hit_s: dict[float, float] = {}
+        self._a_prev: float | None = None
 
-    def profile_risks(self, obs: dict) -> dict[float, float]:
-        """Collision probability of every candidate acceleration."""
+    def reset(self) -> None:
+        self._a_prev = None
+        self.last_risks = {}
+
+    # ------------------------------------------------------------------ pieces
+    def accel_cap(self, obs: dict) -> float:
+        """``min(IDM, curve speed)`` (step 1 of the algorithm)."""
+        p, ego = self.params, obs["ego"]
+        v = float(ego[_E["speed_mps"]])
+        if 0.25 < float(ego[_E["signal_state"]]) < 0.75:  # yellow: stop only if comfortable
+            d = float(ego[_E["signal_dist_m"]]) - 0.5 * float(ego[_E["length_m"]])
+            if d <= 0.0 or v * v / (2.0 * max(d, 1e-3)) > p.yellow_decel_mps2:
+                ego = ego.copy()
+                ego[_E["signal_state"]] = 0.0
+                obs = {**obs, "ego": ego}
+        ip = self.idm.params
+        v0 = ip.speed_limit_factor * float(ego[_E["speed_limit_mps"]])
+        gap, v_lead = leader(obs)
+        return min(acc_accel(v, v0, gap, v_lead, ip), curve_speed_accel(obs, v, p))
+
+    def _profiles(
+        self, v: float, a0: float, targets: np.ndarray, jerk: bool, v_max: float, t_n: int
+    ) -> np.ndarray:
+        """``(C, T)`` arc lengths travelled at 0.1 s .. T * 0.1 s."""
+        p, dt = self.params, 0.1
+        a = np.full(len(targets), a0)
+        vv = np.full(len(targets), v)
+        s = np.zeros(len(targets))
+        out = np.empty((len(targets), t_n))
+        for i in range(t_n):
+            if jerk:
+                a = np.clip(targets, a - p.jerk_down_mps3 * dt, a + p.jerk_up_mps3 * dt)
+            else:
+                a = targets
+            v_new = np.clip(vv + a * dt, 0.0, max(v_max, v))
+            s = s + 0.5 * (vv + v_new) * dt
+            vv = v_new
+            out[:, i] = s
+        return out
+
+    def profile_risks(self, obs: dict, emergency: bool = False) -> dict[float, float]:
+        """Collision probability of every candidate target acceleration (steps 2-3)."""
         p = self.params
         if "pred_xy" not in obs:
             raise KeyError(
@@ -221,15 +358,17 @@ class PredictionAwarePlanner(Planner):
         n, k, t_pred, _ = obs["pred_xy"].shape
         t_n = min(p.horizon_steps, t_pred)
         times = 0.1 * np.arange(1, t_n + 1)  # (T,)
-        accs = np.asarray(p.accels_mps2, np.float64)  # (C,)
+        accs = np.asarray(p.emergency_accels_mps2 if emergency else p.accels_mps2, np.float64)
         risks = dict.fromkeys((float(a) for a in accs), 0.0)
+        soon_risks = dict(risks)
+        self.last_first_hit_s.update(dict.fromkeys(risks, math.inf))
         v = float(ego[_E["speed_mps"]])
+        a0 = self._a_prev if self._a_prev is not None else 0.0
+        v_max = self.idm.params.speed_limit_factor * float(ego[_E["speed_limit_mps"]])
         e_len, e_wid = float(ego[_E["length_m"]]), float(ego[_E["width_m"]])
         e_r = math.hypot(e_len / 6.0, e_wid / 2.0)
         # The ego's candidate centres along the path: (C, T) arc lengths, no reversing.
-        t_stop = np.where(accs < 0, v / np.maximum(-accs, 1e-9), np.inf)
-        tt = np.minimum(times[None], t_stop[:, None])
-        st = v * tt + 0.5 * accs[:, None] * tt**2  # (C, T)
+        st = self._profiles(v, a0, accs, not emergency, v_max, t_n)  # (C, T)
         e_xy = along_path(path, s_path, st)  # (C, T, 2)
         e_next = along_path(path, s_path, st + 0.5)
         e_dir = (e_next - e_xy) / np.maximum(
@@ -255,7 +394,8 @@ class PredictionAwarePlanner(Planner):
         near = np.all((f_lo <= hi + reach[:, None]) & (f_hi >= lo - reach[:, None]), axis=1)
         sel = np.flatnonzero(present & ~(same_dir & behind) & near)
         if sel.size == 0:
-            self.last_risks = risks
+            self.last_risks = {**self.last_risks, **risks}
+            self.last_soon_risks = {**self.last_soon_risks, **soon_risks}
             return risks
         fut, w = fut[sel], obs["pred_weights"][sel].astype(np.float64)
         if k > 1 and np.all(np.ptp(fut, axis=1) < 1e-6):  # identical samples: score one
@@ -281,22 +421,49 @@ class PredictionAwarePlanner(Planner):
         )  # (C, n, K, T, 3, 3, 2)
         d2 = np.einsum("...k,...k->...", diff, diff)
         lim = (a_r + e_r + p.safety_margin_m) ** 2  # (n,)
-        hit = (d2 < lim[None, :, None, None, None, None]).any(axis=(3, 4, 5))  # (C, n, K)
-        p_agent = np.clip(np.einsum("nk,cnk->cn", w, hit.astype(np.float64)), 0.0, 1.0)  # (C, n)
-        risk = 1.0 - np.prod(1.0 - p_agent, axis=1)  # (C,)
-        risks = {float(a): float(r) for a, r in zip(accs, risk, strict=True)}
-        self.last_risks = risks
+        hit_t = (d2 < lim[None, :, None, None, None, None]).any(axis=(4, 5))  # (C, n, K, T)
+        any_t = hit_t.any(axis=(1, 2))  # (C, T)
+        first = np.where(any_t.any(axis=1), np.argmax(any_t, axis=1), t_n)  # (C,)
+        self.last_first_hit_s.update({float(a): 0.1 * (f + 1) for a, f in zip(accs, first)})
+        soon = int(round(p.emergency_within_s / 0.1))
+        for h, out in ((hit_t.any(axis=3), risks), (hit_t[..., :soon].any(axis=3), soon_risks)):
+            p_agent = np.clip(np.einsum("nk,cnk->cn", w, h.astype(np.float64)), 0.0, 1.0)
+            risk = 1.0 - np.prod(1.0 - p_agent, axis=1)  # (C,)
+            out.update({float(a): float(r) for a, r in zip(accs, risk, strict=True)})
+        self.last_risks = {**self.last_risks, **risks}
+        self.last_soon_risks = {**self.last_soon_risks, **soon_risks}
         return risks
 
     def act(self, obs: dict) -> np.ndarray:
-        a_idm = self.idm.accel(obs)
-        risks = self.profile_risks(obs)
         p = self.params
+        if self._a_prev is None:
+            self._a_prev = float(np.clip(obs["ego"][_E["accel_mps2"]], -p.jerk_down_mps3, 2.0))
+        a_cap = self.accel_cap(obs)
+        self.last_risks, self.last_soon_risks, self.last_first_hit_s = {}, {}, {}
+        risks = self.profile_risks(obs)
+        hit = self.last_first_hit_s
+        worst = lambda x: (risks[x], -hit[x], -x)  # noqa: E731 - risk, then the later conflict
         safe = [a for a, r in risks.items() if r <= p.max_risk]
+        hard = False
         if safe:
-            a = min(max(safe), a_idm)
+            target = min(max(safe), a_cap)
+        elif min(self.last_soon_risks.values()) > p.max_risk:  # a conflict within the second
+            risks = {**risks, **self.profile_risks(obs, emergency=True)}
+            best = min(risks, key=worst)
+            hard = best in p.emergency_accels_mps2
+            target = min(best, a_cap)
         else:
-            a = min(min(risks, key=lambda x: (risks[x], x)), a_idm)
+            target = min(min(risks, key=worst), a_cap)
+        a_prev = self._a_prev
+        if float(obs["ego"][_E["speed_mps"]]) < 0.05 and a_prev < 0.0:  # standing: no ramp back
+            a_prev = 0.0
+        if hard or (target < a_prev - 2.0 * p.jerk_down_mps3 * p.dt_s and target < -4.0):
+            a = target
+        else:  # after emergency braking, return to the comfortable range at once
+            lo = a_prev - p.jerk_down_mps3 * p.dt_s
+            hi = max(a_prev, min(p.accels_mps2)) + p.jerk_up_mps3 * p.dt_s
+            a = float(np.clip(target, lo, hi))
+        self._a_prev = a
         return np.array([a], np.float32)
 
 

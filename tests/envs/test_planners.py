@@ -12,6 +12,9 @@ from envs.planners import (
     IdmParams,
     IdmPlanner,
     PredictionAwarePlanner,
+    PredictionPlannerParams,
+    acc_accel,
+    curve_speed_accel,
     idm_accel,
     leader,
     make_planner,
@@ -79,10 +82,14 @@ def test_prediction_planner_brakes_for_predicted_crossing_car_blind_does_not():
     a = aware.act(_with_pred(obs, {0: crossing}))[0]
     assert blind > 0.0
     assert a < 0.0
-    assert aware.last_risks[2.0] == 1.0 and aware.last_risks[-6.0] == 0.0
-    # The same car predicted to turn away (stays 20 m to the right): no braking.
+    assert aware.last_risks[2.0] == 1.0
+    assert aware.last_first_hit_s[-4.0] > aware.last_first_hit_s[2.0]
+    # The same car predicted to turn away (stays 20 m to the right): no braking, the
+    # acceleration rises towards IDM's at the jerk limit.
     away = np.stack([_line(20.0, -20.0, 10.0, 0.0)] * K)
-    assert aware.act(_with_pred(obs, {0: away}))[0] == pytest.approx(blind)
+    fresh = PredictionAwarePlanner()
+    step = fresh.params.jerk_up_mps3 * fresh.params.dt_s
+    assert fresh.act(_with_pred(obs, {0: away}))[0] == pytest.approx(min(blind, step))
 
 
 def test_prediction_planner_weighs_samples():
@@ -98,9 +105,49 @@ def test_prediction_planner_weighs_samples():
 def test_prediction_planner_ignores_followers_and_needs_predictions():
     obs = _obs(agents=[(-8.0, 0.0, 15.0, 0.0)])  # a faster car behind in the lane
     follower = np.stack([_line(-8.0, 0.0, 15.0, 0.0)] * K)
-    a = PredictionAwarePlanner().act(_with_pred(obs, {0: follower}))[0]
-    assert a == pytest.approx(IdmPlanner().act(obs)[0])
+    aware = PredictionAwarePlanner()
+    a = aware.act(_with_pred(obs, {0: follower}))[0]
+    step = aware.params.jerk_up_mps3 * aware.params.dt_s
+    assert a == pytest.approx(min(IdmPlanner().act(obs)[0], step))
     with pytest.raises(KeyError, match="PredictionObservation"):
         PredictionAwarePlanner().act(obs)
     with pytest.raises(KeyError, match="known"):
         make_planner("yolo")
+
+
+def test_curve_speed_slows_before_a_bend_only():
+    p = PredictionPlannerParams()
+    straight = _obs()
+    assert curve_speed_accel(straight, 10.0, p) == math.inf
+    # A quarter circle of radius 8 m starting 20 m ahead: curve speed
+    # min(sqrt(2.5 * 8), 0.6 * 8) = 4.47 m/s; at 14 m/s the ego must slow now.
+    s = np.arange(32) * 2.5
+    ang = np.clip((s - 20.0) / 8.0, 0.0, math.pi / 2)
+    x = np.where(s < 20.0, s, 20.0 + 8.0 * np.sin(ang))
+    y = np.where(s < 20.0, 0.0, 8.0 * (1 - np.cos(ang)))
+    x = np.where(s > 20.0 + 8.0 * math.pi / 2, 28.0, x)
+    y = np.where(s > 20.0 + 8.0 * math.pi / 2, 8.0 + (s - 20.0 - 8.0 * math.pi / 2), y)
+    bend = {**straight, "path": np.stack([x, y], 1).astype(np.float32)}
+    allowed = math.sqrt(4.47**2 + 2 * p.curve_decel_mps2 * 20.0)
+    assert curve_speed_accel(bend, 14.0, p) < 0.0
+    assert curve_speed_accel(bend, 14.0, p) == pytest.approx(allowed - 14.0, abs=0.6)
+    assert curve_speed_accel(bend, 3.0, p) == math.inf
+
+
+def test_acc_is_calmer_than_idm_for_a_cut_in_at_equal_speed():
+    p = IdmParams()
+    # A car cuts in 4 m ahead at the ego's 10 m/s: IDM brakes hard, the ACC model mildly.
+    assert idm_accel(10.0, 14.0, 4.0, 10.0, p) < -6.0
+    assert -p.comfort_decel_mps2 - 0.1 <= acc_accel(10.0, 14.0, 4.0, 10.0, p) < 0.0
+    # A standing obstacle close ahead: both brake hard.
+    assert acc_accel(10.0, 14.0, 8.0, 0.0, p) < -5.0
+    assert acc_accel(10.0, 14.0, None, 0.0, p) == idm_accel(10.0, 14.0, None, 0.0, p)
+
+
+def test_prediction_planner_brakes_hard_only_for_an_imminent_conflict():
+    # A car crossing 13 m ahead in 1 s: only emergency braking avoids it, at once.
+    obs = _obs(agents=[(13.0, -10.0, 0.0, 10.0)])
+    near = np.stack([_line(13.0, -10.0, 0.0, 10.0)] * K)
+    aware = PredictionAwarePlanner()
+    a = aware.act(_with_pred(obs, {0: near}))[0]
+    assert a <= min(aware.params.emergency_accels_mps2[0], aware.params.accels_mps2[0])

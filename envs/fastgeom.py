@@ -1,0 +1,261 @@
+"""Compiled kernels for the per-step geometry of the closed loop (numba).
+
+Each kernel computes exactly what a NumPy reference elsewhere computes, in one
+pass without temporaries, so a 10 Hz step spends microseconds rather than a
+millisecond on it:
+
+* :func:`time_to_collision_s` = :func:`envs.metrics.time_to_collision_s` (stepped
+  oriented boxes under constant velocity);
+* :func:`overlapping` = :func:`envs.geometry.box_corners` followed by
+  :func:`envs.geometry.boxes_overlap` (the separating-axis test of one box
+  against many), restricted to the boxes whose centres are close enough to touch;
+* :func:`project_on_path` = :func:`envs.planners.project_on_path` (points onto a
+  polyline: arc length, lateral distance, unit tangent).
+
+``tests/envs/test_fastgeom.py`` checks each against its reference on random
+inputs. World or ego frame alike, metres, radians CCW from +x, float64. The
+kernels are compiled on first use and cached on disk (``cache=True``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_TWO_PI = 2.0 * math.pi
+
+
+@numba.njit(cache=True, inline="always")
+def _corners(x, y, yaw, length, width, out, row):  # pragma: no cover - compiled
+    """Write the 4 corners of a box into ``out[row]`` (``(R, 4, 2)``), in
+    :func:`envs.geometry.box_corners`' order."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    hl, hw = 0.5 * length, 0.5 * width
+    fx, fy = c * hl, s * hl
+    lx, ly = -s * hw, c * hw
+    out[row, 0, 0], out[row, 0, 1] = x + (fx + lx), y + (fy + ly)
+    out[row, 1, 0], out[row, 1, 1] = x + (-fx + lx), y + (-fy + ly)
+    out[row, 2, 0], out[row, 2, 1] = x + (-fx - lx), y + (-fy - ly)
+    out[row, 3, 0], out[row, 3, 1] = x + (fx - lx), y + (fy - ly)
+
+
+@numba.njit(cache=True)
+def _separated_on(ax, ay, a, ia, b, ib):  # pragma: no cover - compiled
+    """True if the projections of boxes ``a[ia]`` and ``b[ib]`` on axis (ax, ay) do not overlap."""
+    pa_min = pa_max = ax * a[ia, 0, 0] + ay * a[ia, 0, 1]
+    pb_min = pb_max = ax * b[ib, 0, 0] + ay * b[ib, 0, 1]
+    for k in range(1, 4):
+        p = ax * a[ia, k, 0] + ay * a[ia, k, 1]
+        pa_min, pa_max = min(pa_min, p), max(pa_max, p)
+        q = ax * b[ib, k, 0] + ay * b[ib, k, 1]
+        pb_min, pb_max = min(pb_min, q), max(pb_max, q)
+    return pa_max < pb_min or pb_max < pa_min
+
+
+@numba.njit(cache=True)
+def _overlap(a, ia, b, ib):  # pragma: no cover - compiled
+    """Separating-axis test of boxes ``a[ia]`` and ``b[ib]`` (``(4, 2)`` corners each)."""
+    for box, j in ((a, ia), (b, ib)):
+        for e in range(2):
+            ex = box[j, e + 1, 0] - box[j, e, 0]
+            ey = box[j, e + 1, 1] - box[j, e, 1]
+            if _separated_on(-ey, ex, a, ia, b, ib):
+                return False
+    return True
+
+
+@numba.njit(cache=True)
+def _ttc(
+    ex, ey, eyaw, ev, elen, ewid, xy, yaw, v, length, width, horizon_s, step_s, stopped, same
+):  # pragma: no cover - compiled  # noqa: E501
+    n = xy.shape[0]
+    if ev < stopped or n == 0:
+        return math.inf
+    c, s = math.cos(eyaw), math.sin(eyaw)
+    keep = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        rx, ry = xy[i, 0] - ex, xy[i, 1] - ey
+        size = 0.5 * (elen + length[i]) + 0.5 * (ewid + width[i])
+        reach = (ev + v[i]) * horizon_s + size
+        if rx * rx + ry * ry > reach * reach:
+            continue
+        ahead = rx * c + ry * s
+        d = (yaw[i] - eyaw + math.pi) % _TWO_PI
+        dyaw = abs(d - math.pi)
+        if ahead < 0 and dyaw < same:
+            continue
+        wx = v[i] * math.cos(yaw[i]) - ev * c
+        wy = v[i] * math.sin(yaw[i]) - ev * s
+        ww = max(wx * wx + wy * wy, 1e-12)
+        tc = min(max(-(rx * wx + ry * wy) / ww, 0.0), horizon_s)
+        if math.hypot(rx + wx * tc, ry + wy * tc) > size:
+            continue
+        keep[m] = i
+        m += 1
+    if m == 0:
+        return math.inf
+    n_t = int(math.ceil((horizon_s + 1e-9) / step_s))  # = len(np.arange(0, h + 1e-9, step))
+    ebox = np.empty((1, 4, 2))
+    abox = np.empty((1, 4, 2))
+    for k in range(n_t):
+        t = k * step_s
+        _corners(ex + t * ev * c, ey + t * ev * s, eyaw, elen, ewid, ebox, 0)
+        for j in range(m):
+            i = keep[j]
+            vx, vy = v[i] * math.cos(yaw[i]), v[i] * math.sin(yaw[i])
+            _corners(xy[i, 0] + t * vx, xy[i, 1] + t * vy, yaw[i], length[i], width[i], abox, 0)
+            if _overlap(ebox, 0, abox, 0):
+                return t
+    return math.inf
+
+
+def time_to_collision_s(
+    ego_xy_m: np.ndarray,
+    ego_yaw_rad: float,
+    ego_speed_mps: float,
+    ego_size_m: tuple[float, float],
+    xy_m: np.ndarray,
+    yaw_rad: np.ndarray,
+    speed_mps: np.ndarray,
+    length_m: np.ndarray,
+    width_m: np.ndarray,
+    horizon_s: float,
+    step_s: float,
+    stopped_speed_mps: float,
+    same_direction_rad: float,
+) -> float:
+    """Compiled :func:`envs.metrics.time_to_collision_s` (same arguments and result;
+    the metric's constants are passed in).
+
+    Args:
+        ego_xy_m: ``(2,)`` ego centre; ego_yaw_rad, ego_speed_mps: its heading and speed.
+        ego_size_m: (length, width).
+        xy_m: ``(A, 2)`` agent centres; yaw_rad, speed_mps, length_m, width_m: ``(A,)``.
+        horizon_s, step_s: look-ahead and its time step.
+        stopped_speed_mps: no TTC while the ego is slower than this.
+        same_direction_rad: agents behind with headings this close are ignored.
+
+    Returns:
+        Seconds (0 if touching now), ``inf`` if no contact within ``horizon_s``.
+    """
+    f = np.float64
+    return float(
+        _ttc(
+            float(ego_xy_m[0]),
+            float(ego_xy_m[1]),
+            float(ego_yaw_rad),
+            float(ego_speed_mps),
+            float(ego_size_m[0]),
+            float(ego_size_m[1]),
+            np.ascontiguousarray(xy_m, f).reshape(-1, 2),
+            np.ascontiguousarray(yaw_rad, f).reshape(-1),
+            np.ascontiguousarray(speed_mps, f).reshape(-1),
+            np.ascontiguousarray(length_m, f).reshape(-1),
+            np.ascontiguousarray(width_m, f).reshape(-1),
+            float(horizon_s),
+            float(step_s),
+            float(stopped_speed_mps),
+            float(same_direction_rad),
+        )
+    )
+
+
+@numba.njit(cache=True)
+def _overlapping(a, xy, yaw, length, width, reach_x, reach_y, reach_r):  # pragma: no cover
+    n = xy.shape[0]
+    out = np.empty(n, np.int64)
+    m = 0
+    box = np.empty((1, 4, 2))
+    a3 = a.reshape(1, 4, 2)
+    for i in range(n):
+        r = reach_r + 0.5 * math.hypot(length[i], width[i])
+        if math.hypot(xy[i, 0] - reach_x, xy[i, 1] - reach_y) > r:
+            continue
+        _corners(xy[i, 0], xy[i, 1], yaw[i], length[i], width[i], box, 0)
+        if _overlap(a3, 0, box, 0):
+            out[m] = i
+            m += 1
+    return out[:m]
+
+
+def overlapping(
+    corners: np.ndarray,
+    xy_m: np.ndarray,
+    yaw_rad: np.ndarray,
+    length_m: np.ndarray,
+    width_m: np.ndarray,
+    centre_xy_m: np.ndarray,
+    half_diagonal_m: float,
+) -> np.ndarray:
+    """Rows of the boxes that intersect one box (touching counts).
+
+    Boxes whose centres are farther from ``centre_xy_m`` than ``half_diagonal_m`` plus
+    their own half-diagonal cannot touch and are skipped.
+
+    Args:
+        corners: ``(4, 2)`` corners of the one box (as :func:`envs.geometry.box_corners`).
+        xy_m: ``(N, 2)`` centres of the others; yaw_rad, length_m, width_m: ``(N,)``.
+        centre_xy_m: ``(2,)`` centre of the one box; half_diagonal_m: its half-diagonal.
+
+    Returns:
+        ``(M,)`` int64 rows, ascending.
+    """
+    f = np.float64
+    return _overlapping(
+        np.ascontiguousarray(corners, f).reshape(4, 2),
+        np.ascontiguousarray(xy_m, f).reshape(-1, 2),
+        np.ascontiguousarray(yaw_rad, f).reshape(-1),
+        np.ascontiguousarray(length_m, f).reshape(-1),
+        np.ascontiguousarray(width_m, f).reshape(-1),
+        float(centre_xy_m[0]),
+        float(centre_xy_m[1]),
+        float(half_diagonal_m),
+    )
+
+
+@numba.njit(cache=True)
+def _project(path, s, xy):  # pragma: no cover - compiled
+    n, m = xy.shape[0], path.shape[0] - 1
+    s_out = np.empty(n)
+    lat = np.empty(n)
+    tan = np.empty((n, 2))
+    for i in range(n):
+        best, bk, bt = math.inf, 0, 0.0
+        for k in range(m):
+            dx, dy = path[k + 1, 0] - path[k, 0], path[k + 1, 1] - path[k, 1]
+            ll = max(dx * dx + dy * dy, 1e-12)
+            rx, ry = xy[i, 0] - path[k, 0], xy[i, 1] - path[k, 1]
+            t = min(max((rx * dx + ry * dy) / ll, 0.0), 1.0)
+            fx, fy = xy[i, 0] - (path[k, 0] + t * dx), xy[i, 1] - (path[k, 1] + t * dy)
+            d = math.sqrt(fx * fx + fy * fy)
+            if d < best:
+                best, bk, bt = d, k, t
+        dx, dy = path[bk + 1, 0] - path[bk, 0], path[bk + 1, 1] - path[bk, 1]
+        ln = math.sqrt(max(dx * dx + dy * dy, 1e-12))
+        s_out[i] = s[bk] + bt * ln
+        lat[i] = best
+        tan[i, 0], tan[i, 1] = dx / ln, dy / ln
+    return s_out, lat, tan
+
+
+def project_on_path(
+    path: np.ndarray, s: np.ndarray, xy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Compiled :func:`envs.planners.project_on_path`.
+
+    Args:
+        path: ``(M, 2)`` polyline; s: ``(M,)`` its arc length; xy: ``(A, 2)`` points.
+
+    Returns:
+        Arc length ``(A,)``, lateral distance ``(A,)`` and unit tangent ``(A, 2)``
+        of the nearest point on the polyline (the first segment on ties).
+    """
+    f = np.float64
+    return _project(
+        np.ascontiguousarray(path, f),
+        np.ascontiguousarray(s, f),
+        np.ascontiguousarray(xy, f).reshape(-1, 2),
+    )
