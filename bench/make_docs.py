@@ -42,6 +42,7 @@ import json
 import re
 import sys
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
@@ -59,17 +60,19 @@ MARKER = re.compile(
 # ----------------------------------------------------------------------------- registry
 
 
+@dataclass(frozen=True)
 class Renderer:
     """A registered table: its function and the JSON files it reads.
 
     Attributes:
         name: the marker name, ``<!-- BEGIN results:NAME -->``.
         sources: JSON files under bench/results that the table is made from.
-        fn: returns the table as Markdown (no trailing newline needed).
+        fn: returns the table as Markdown (a trailing newline is added).
     """
 
-    def __init__(self, name: str, sources: tuple[str, ...], fn: Callable[[], str]) -> None:
-        self.name, self.sources, self.fn = name, sources, fn
+    name: str
+    sources: tuple[str, ...]
+    fn: Callable[[], str]
 
     def __call__(self) -> str:
         return self.fn().rstrip("\n") + "\n"
