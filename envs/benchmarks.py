@@ -153,6 +153,36 @@ def bench_hid(sz: BenchSizes) -> BenchResult:
     return [row], s
 
 
+def bench_generate(sz: BenchSizes) -> BenchResult:
+    """Issue 12: HID-scale generation with LiDAR samples, extrapolated from N episodes."""
+    mod = load_script("bench_generate")
+    quick = sz.name == "quick"
+    episodes = 2 if quick else 8
+    record = {"duration_s": 5.0, "warmup_s": 5.0, "max_egos": 1, "min_ego_frames": 5}
+    m = mod.measure_generation(episodes, sz.hid_workers, record=record if quick else None)
+    row = BenchRow(
+        bench="generate",
+        measures=(
+            f"HID-scale generation with LiDAR BEV samples: {mod.HID_FRAMES:,} frames on "
+            f"{m['workers']} workers, extrapolated from {m['episodes']} sampled intersections "
+            f"({m['frames']:,} frames, {m['samples']:,} samples, builds included, "
+            f"{m['frames_per_s']:.1f} frames/s; load average {m['load_avg_start']:.1f} at the "
+            f"start; {m['hid_quiet_min']:.1f} min from the workers' CPU time)"
+        ),
+        value=m["hid_wall_min"],
+        unit="min wall",
+        goal=f"<= {mod.GOAL_MIN:.0f} min on 2 cores",
+        goals=(Goal("value", "<=", mod.GOAL_MIN),),
+        extra={
+            "hid_quiet_min": m["hid_quiet_min"],
+            "frames_per_s": m["frames_per_s"],
+            "cpu_ms_per_frame": m["cpu_ms_per_frame"],
+        },
+        note="quick sizes: 5 s episodes, not representative" if quick else "",
+    )
+    return [row], m
+
+
 def bench_lidar(sz: BenchSizes) -> BenchResult:
     """LiDAR scan + BEV projection frames/s per core vs the analytic rasterizer."""
     mod = load_script("bench_lidar")
@@ -360,6 +390,7 @@ BENCHMARKS: dict[str, Callable[[BenchSizes], BenchResult]] = {
     "record": bench_record,
     "hid": bench_hid,
     "lidar": bench_lidar,
+    "generate": bench_generate,
     "inference": bench_inference,
     "env": bench_env,
     "drogon": bench_drogon,

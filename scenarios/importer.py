@@ -37,7 +37,7 @@ import numpy as np
 from scenarios.build import BuildError, commit_out_dir, prepare_out_dir
 from scenarios.demand import RouteFlow, WalkFlow, od_matrix, write_routes, write_sumocfg
 from scenarios.files import ScenarioFiles
-from scenarios.netgeom import NetError, NetGeometry, read_net
+from scenarios.netgeom import NetError, NetGeometry, net_bytes, read_net
 from scenarios.scenery import make_scene
 from scenarios.spec import DemandSpec, DriverBehaviourSpec
 from scenarios.zones import RADIUS_MARGIN_M, Zones, clockwise_order, middle_polygon
@@ -278,7 +278,8 @@ def import_net(
     """Import ``net_path`` into a scenario folder around one junction.
 
     Args:
-        net_path: a SUMO ``.net.xml``.
+        net_path: a SUMO ``.net.xml`` or gzipped ``.net.xml.gz``; the scenario
+            folder gets it uncompressed, so every reader of the folder sees plain XML.
         out_dir: folder to create (absent or empty unless ``overwrite``).
         junction: junction id or "auto".
         demand: demand (default: ``DemandSpec()`` split by turn ratios; ``od_vph``
@@ -356,7 +357,7 @@ def import_net(
         demand = replace(demand, vehicle_types=kept)
         walks = _walks(net, arms, demand)
         net_dst = tmp / "net.net.xml"
-        shutil.copyfile(net_path, net_dst)
+        net_dst.write_bytes(net_bytes(net_path))
         routes = tmp / "routes.rou.xml"
         write_routes(routes, flows, walks, demand, behaviour, duration_s)
         cfg = tmp / "scenario.sumocfg"

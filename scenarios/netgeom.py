@@ -1,11 +1,14 @@
 """Geometry read from a SUMO ``.net.xml``: lanes, edges, junctions, connections.
 
 A light, fast reader (ElementTree, no sumolib) used by the builder, the
-importer, the static-scene maker and the preview. World frame, metres.
+importer, the static-scene maker and the preview. World frame, metres. Gzipped
+nets (``.net.xml.gz``, as SUMO reads them natively) are read the same way: the
+gzip magic bytes decide, not the file name.
 """
 
 from __future__ import annotations
 
+import gzip
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -148,18 +151,40 @@ def _split(s: str | None) -> frozenset[str]:
     return frozenset(s.split()) if s else frozenset()
 
 
-def read_net(path: str | Path) -> NetGeometry:
-    """Read a SUMO ``.net.xml``.
+GZIP_MAGIC = b"\x1f\x8b"
+
+
+def net_bytes(path: str | Path) -> bytes:
+    """The XML text of a net file, plain or gzipped.
 
     Raises:
         FileNotFoundError: no such file.
-        NetError: not XML, truncated XML, or a root element other than ``<net>``.
+        NetError: a gzip stream that is truncated or corrupt.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"net file {path} does not exist")
+    data = path.read_bytes()
+    if data[:2] != GZIP_MAGIC:
+        return data
     try:
-        root = ET.parse(path).getroot()
+        return gzip.decompress(data)
+    except (OSError, EOFError) as e:
+        raise NetError(
+            f"{path} is a gzip file but cannot be decompressed (truncated?): {e}"
+        ) from None
+
+
+def read_net(path: str | Path) -> NetGeometry:
+    """Read a SUMO ``.net.xml`` (or a gzipped ``.net.xml.gz``).
+
+    Raises:
+        FileNotFoundError: no such file.
+        NetError: not XML, truncated XML or gzip, or a root element other than ``<net>``.
+    """
+    path = Path(path)
+    try:
+        root = ET.fromstring(net_bytes(path))
     except ET.ParseError as e:
         raise NetError(f"{path} is not well-formed XML (truncated or corrupt?): {e}") from None
     if root.tag != "net":

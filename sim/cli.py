@@ -47,7 +47,10 @@ def _config_from(config_file: str | None, sets: tuple[str, ...], rasterizer: str
     "--scenarios",
     "scenario_spec",
     required=True,
-    help="A preset name, comma-separated presets, random:N, or a scenario folder.",
+    help=(
+        "Comma-separated presets, random:N (N sampled intersections from --seed) and "
+        "scenario folders, in any mix, e.g. random:24,urban-4way-signal,scen/imported."
+    ),
 )
 @click.option("--episodes", type=int, required=True, help="Number of episodes (one shard each).")
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="Dataset folder.")
@@ -87,6 +90,9 @@ def generate(
 
     Example: drogon-sim generate --scenarios urban-4way-signal,t-junction --episodes 8
     --out data/demo --seed 0 --workers 2
+
+    The same command and seed give the same bytes in every file (a resumed run too);
+    timings go to generate.log beside the data.
     """
     from sim.generate import generate as run
 

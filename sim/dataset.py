@@ -37,7 +37,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -46,6 +45,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from scenarios.atomic import atomic_path, atomic_write_text
 from sim.sample import PER_AGENT_FIELDS, SceneSample
 from sim.tracks import Tracks
 
@@ -110,20 +110,6 @@ def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temp file, fsync and rename."""
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with open(tmp, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)  # a full disk must not leave a partial file behind
-        raise
-
-
 @dataclass(frozen=True)
 class StoredSample:
     """A sample to store: the rendered sample plus where it came from in the tracks."""
@@ -151,13 +137,8 @@ def write_shard(
 ) -> dict:
     """Write one episode shard atomically, then its sidecar. Returns the sidecar dict."""
     path_h5 = Path(path_h5)
-    tmp = path_h5.with_name(path_h5.name + ".tmp")
-    try:
+    with atomic_path(path_h5) as tmp:  # e.g. ENOSPC half-way: no partial shard stays behind
         chash = _write_h5(tmp, tracks, samples, attrs)
-        os.replace(tmp, path_h5)
-    except BaseException:
-        tmp.unlink(missing_ok=True)  # e.g. ENOSPC half-way: no partial shard stays behind
-        raise
     side = {
         "schema_version": SCHEMA_VERSION,
         "file": path_h5.name,
@@ -174,7 +155,12 @@ def write_shard(
 
 
 def _write_h5(tmp: Path, tracks: Tracks, samples: Sequence[StoredSample], attrs: dict) -> str:
-    """Write the shard's HDF5 to ``tmp``, fsync it and return its content hash."""
+    """Write the shard's HDF5 to ``tmp`` and return its content hash.
+
+    The bytes are a function of the content alone: no object modification times
+    (``track_times=False``), the oldest file format (``libver="earliest"``), no
+    creation-order tracking, so the same episode gives the same file.
+    """
     with h5py.File(tmp, "w", libver="earliest", track_order=False) as f:
         f.attrs["schema_version"] = SCHEMA_VERSION
         f.attrs["meta"] = json.dumps(attrs, sort_keys=True)
@@ -205,9 +191,6 @@ def _write_h5(tmp: Path, tracks: Tracks, samples: Sequence[StoredSample], attrs:
             for name in PER_AGENT_FIELDS:
                 _dataset(s, name, np.concatenate([getattr(x.sample, name) for x in samples]))
         s.attrs["num_samples"] = n
-        f.flush()
-    with open(tmp, "rb+") as fh:
-        os.fsync(fh.fileno())
     return content_hash(tmp)
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from scenarios.atomic import TMP_SUFFIX, atomic_write_bytes, atomic_write_text
 from scenarios.files import MANIFEST, ScenarioFiles
 from scenarios.zones import Zones
 from sim.conventions import BevGrid
@@ -38,7 +39,6 @@ from sim.dataset import (
     SHARD_DIR,
     DatasetError,
     StoredSample,
-    atomic_write_text,
     check_name,
     check_shard,
     shard_name,
@@ -58,6 +58,11 @@ from sim.workers import (
 log = logging.getLogger(__name__)
 
 RASTERIZERS = ("lidar", "analytic", "none")
+LOG_NAME = "generate.log"
+"""Per-run log beside the data: one JSON line per episode (its timings) and per run.
+The only file of a dataset whose bytes vary between runs; no hash covers it."""
+TIMING_KEY = "timing"
+"""Key of the timings in what :func:`run_episode` returns (never written to a sidecar)."""
 
 
 @dataclass(frozen=True)
@@ -139,65 +144,154 @@ def plan_episodes(scenario_names: list[str], episodes: int, seed: int) -> list[E
 
 
 # ---------------------------------------------------------------------- scenarios
-def resolve_scenarios(spec: str, out_root: Path, seed: int) -> list[ScenarioFiles]:
-    """Build or copy the scenarios a SPEC names into ``out_root``.
+@dataclass(frozen=True)
+class ScenarioItem:
+    """One item of a ``--scenarios`` spec.
 
-    SPEC is a preset name, a comma-separated list of preset names,
-    ``random:N`` (N sampled specs from ``seed``), or a folder that holds a built
-    scenario (``scenario.json``) or several of them.
+    Attributes:
+        kind: "folder" (a built scenario, or a folder of them), "preset" or "random".
+        value: the folder path, the preset name, or N of ``random:N``.
+    """
+
+    kind: str
+    value: str | int
+
+
+def parse_scenario_spec(spec: str) -> list[ScenarioItem]:
+    """Split a ``--scenarios`` spec into its items, checking each; nothing is built.
+
+    SPEC is a comma-separated list whose items are preset names, ``random:N`` (at
+    most one), and folders holding a built scenario (``scenario.json``) or several
+    of them, in any mix and order. A SPEC that is itself a folder is one item (its
+    name may hold a comma).
+
+    Raises:
+        DatasetError: an item that is none of these, a bad ``random:N``, or two
+            ``random:N`` items; the message names the item and the presets.
+    """
+    from scenarios import presets
+
+    if Path(spec).is_dir():
+        return [ScenarioItem("folder", spec)]
+    items: list[ScenarioItem] = []
+    parts = [s.strip() for s in spec.split(",") if s.strip()]
+    if not parts:
+        raise DatasetError(f"empty scenario spec {spec!r}: give presets, random:N or folders")
+    for part in parts:
+        if part.startswith("random:"):
+            try:
+                n = int(part.split(":", 1)[1])
+            except ValueError:
+                raise DatasetError(f"bad scenario spec {part!r}: expected random:N") from None
+            if n < 1:
+                raise DatasetError(f"bad scenario spec {part!r}: N must be >= 1")
+            if any(it.kind == "random" for it in items):
+                raise DatasetError(
+                    f"scenario spec {spec!r} has two random:N items; give one (random:N "
+                    "with the total N)"
+                )
+            items.append(ScenarioItem("random", n))
+        elif Path(part).is_dir():
+            items.append(ScenarioItem("folder", part))
+        elif part in presets.preset_names():
+            items.append(ScenarioItem("preset", part))
+        else:
+            raise DatasetError(
+                f"unknown scenario {part!r}: not a preset, random:N or a folder; "
+                f"presets: {presets.preset_names()}"
+            )
+    return items
+
+
+def _stale_build_dirs(out_root: Path) -> list[Path]:
+    """Temporary folders a killed build or copy left in ``out_root`` (``.NAME.tmp-*``,
+    ``.NAME.old-*``); never a finished scenario."""
+    return [
+        p for p in out_root.glob(".*") if p.is_dir() and (".tmp-" in p.name or ".old-" in p.name)
+    ]
+
+
+def _copy_scenario(src: Path, dst: Path) -> None:
+    """Copy a scenario folder to ``dst`` atomically (a temporary folder, then a rename), so
+    a run killed half-way never leaves a folder that looks complete."""
+    from scenarios.build import commit_out_dir, prepare_out_dir
+
+    tmp = prepare_out_dir(dst, overwrite=True)
+    try:
+        shutil.copytree(src, tmp, dirs_exist_ok=True, symlinks=True)
+        commit_out_dir(tmp, dst)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _folder_scenarios(path: Path) -> list[Path]:
+    dirs = (
+        [path]
+        if (path / MANIFEST).is_file()
+        else sorted(p for p in path.iterdir() if (p / MANIFEST).is_file())
+    )
+    if not dirs:
+        raise DatasetError(
+            f"{path} is not a scenario folder (no {MANIFEST} in it or its sub-folders)"
+        )
+    return dirs
+
+
+def resolve_scenarios(spec: str, out_root: Path, seed: int) -> list[ScenarioFiles]:
+    """Build or copy the scenarios a SPEC names into ``out_root``, in the SPEC's order.
+
+    SPEC is what :func:`parse_scenario_spec` reads: preset names, ``random:N`` (N
+    sampled specs from ``seed``, named ``random-0000`` ...) and scenario folders,
+    comma-separated, in any mix. Scenarios already in ``out_root`` (a resumed run)
+    are used as they are.
+
+    Raises:
+        DatasetError: a bad item, a scenario folder that is unusable, or two
+            scenarios of the same name.
     """
     from scenarios import presets
     from scenarios.build import build
 
     out_root.mkdir(parents=True, exist_ok=True)
-    path = Path(spec)
+    for stale in _stale_build_dirs(out_root):
+        shutil.rmtree(stale, ignore_errors=True)
     found: list[ScenarioFiles] = []
-    if path.is_dir():
-        dirs = (
-            [path]
-            if (path / MANIFEST).is_file()
-            else sorted(p for p in path.iterdir() if (p / MANIFEST).is_file())
-        )
-        if not dirs:
-            raise DatasetError(
-                f"{path} is not a scenario folder (no {MANIFEST} in it or its sub-folders)"
-            )
-        for d in dirs:
-            try:
-                src = ScenarioFiles.load(d)
-            except ValueError as exc:
-                raise DatasetError(str(exc)) from None
-            check_name(src.name, "scenario name", d / MANIFEST)
-            check_sumocfg_paths(src.sumocfg, src.root)
-            dst = out_root / src.name
-            if not (dst / MANIFEST).is_file():
-                shutil.copytree(d, dst, dirs_exist_ok=True, symlinks=True)
-            found.append(ScenarioFiles.load(dst))
-            check_sumocfg_paths(found[-1].sumocfg, found[-1].root)
-        return found
-    if spec.startswith("random:"):
-        from scenarios.sampler import sample_specs
+    for item in parse_scenario_spec(spec):
+        if item.kind == "folder":
+            for d in _folder_scenarios(Path(str(item.value))):
+                try:
+                    src = ScenarioFiles.load(d)
+                except ValueError as exc:
+                    raise DatasetError(str(exc)) from None
+                check_name(src.name, "scenario name", d / MANIFEST)
+                check_sumocfg_paths(src.sumocfg, src.root)
+                dst = out_root / src.name
+                if not (dst / MANIFEST).is_file():
+                    _copy_scenario(d, dst)
+                found.append(ScenarioFiles.load(dst))
+                check_sumocfg_paths(found[-1].sumocfg, found[-1].root)
+            continue
+        if item.kind == "random":
+            from scenarios.sampler import sample_specs
 
-        try:
-            n = int(spec.split(":", 1)[1])
-        except ValueError:
-            raise DatasetError(f"bad scenario spec {spec!r}: expected random:N") from None
-        if n < 1:
-            raise DatasetError(f"bad scenario spec {spec!r}: N must be >= 1")
-        specs = [(f"random-{i:04d}", s) for i, s in enumerate(sample_specs(n, seed))]
-    else:
-        names = [s.strip() for s in spec.split(",") if s.strip()]
-        specs = []
-        for name in names:
-            try:
-                specs.append((name, presets.get_preset(name)))
-            except KeyError as exc:
-                raise DatasetError(str(exc).strip("'\"")) from None
-    for name, s in specs:
-        dst = out_root / name
-        if not (dst / MANIFEST).is_file():
-            build(s, dst)
-        found.append(ScenarioFiles.load(dst))
+            specs = [
+                (f"random-{i:04d}", s) for i, s in enumerate(sample_specs(int(item.value), seed))
+            ]
+        else:
+            specs = [(str(item.value), presets.get_preset(str(item.value)))]
+        for name, s in specs:
+            dst = out_root / name
+            if not (dst / MANIFEST).is_file():
+                build(s, dst)
+            found.append(ScenarioFiles.load(dst))
+    names = [f.name for f in found]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise DatasetError(
+            f"scenario spec {spec!r} names scenarios {dup} more than once (two folders with "
+            "the same scenario name, or a folder holding a preset's name); rename one"
+        )
     return found
 
 
@@ -277,12 +371,13 @@ def run_episode(
         "teleports": len(events.teleports),
     }
     side = write_shard(shard_path, tracks, stored, attrs)
-    # Wall times vary run to run; keep them out of the shard's content, in the sidecar only.
-    side["record_wall_s"] = round(t_rec, 3)
-    side["record_fps"] = round(tracks.num_frames / max(events.wall_s, 1e-9), 1)
-    side["wall_s"] = round(time.perf_counter() - t_start, 3)
-    atomic_write_text(shard_path.with_suffix(".json"), json.dumps(side, indent=1, sort_keys=True))
-    return side
+    # Wall times vary run to run: they go to the log (LOG_NAME), never into the files.
+    timing = {
+        "record_wall_s": round(t_rec, 3),
+        "record_fps": round(tracks.num_frames / max(events.wall_s, 1e-9), 1),
+        "wall_s": round(time.perf_counter() - t_start, 3),
+    }
+    return {**side, TIMING_KEY: timing}
 
 
 def _worker(args: tuple[str, dict, dict, str]) -> dict:
@@ -419,16 +514,7 @@ def generate(
     if episodes < 1:
         raise DatasetError(f"--episodes must be >= 1, got {episodes}")
     out = Path(out)
-    # Validate the scenario spec before touching the output folder.
-    if not Path(scenarios).is_dir() and not scenarios.startswith("random:"):
-        from scenarios import presets
-
-        for name in [s.strip() for s in scenarios.split(",") if s.strip()]:
-            if name not in presets.preset_names():
-                raise DatasetError(
-                    f"unknown scenario {name!r}: not a preset, random:N or a folder; "
-                    f"presets: {presets.preset_names()}"
-                )
+    parse_scenario_spec(scenarios)  # validate the spec before touching the output folder
     plan_meta = {"scenarios": scenarios, "episodes": episodes, "seed": seed}
     meta = {
         "schema_version": SCHEMA_VERSION,
@@ -444,7 +530,12 @@ def generate(
     _write_meta(out / DATASET_JSON, meta, out)
     shard_dir = out / SHARD_DIR
     shard_dir.mkdir(exist_ok=True)
-    for stale in (*shard_dir.glob("*.tmp"), *shard_dir.glob("*" + PID_SUFFIX)):
+    # Leftovers of a killed run: temporary files and claims (never a complete file).
+    for stale in (
+        *out.glob("*" + TMP_SUFFIX),
+        *shard_dir.glob("*" + TMP_SUFFIX),
+        *shard_dir.glob("*" + PID_SUFFIX),
+    ):
         stale.unlink()
 
     todo = []
@@ -470,10 +561,16 @@ def generate(
         dynamic_ncols=True,
     )
 
+    run_log = RunLog(out / LOG_NAME)
+
     def _done(side: dict) -> None:
         nonlocal frames, samples
         frames += side["num_frames"]
         samples += side["num_samples"]
+        run_log.write(
+            {"episode": side.get("episode"), "scenario": side.get("scenario"),
+             **side.get(TIMING_KEY, {})}
+        )  # fmt: skip
         dt = max(time.perf_counter() - t0, 1e-9)
         bar.update(1)
         bar.set_postfix(frames=frames, samples=samples, fps=f"{frames / dt:.0f}")
@@ -507,13 +604,15 @@ def generate(
             f"command to retry only the failed ones:\n{lines}",
             failures,
         )
-    summary = {
-        "episodes": len(tasks),
+    this_run = {
         "episodes_generated_now": len(todo),
         "frames_generated_now": frames,
         "samples_generated_now": samples,
         "wall_s": round(time.perf_counter() - t0, 2),
+        "workers": workers,
+        "backend": backend,
     }
+    summary: dict = {"episodes": len(tasks)}
     totals = {"frames": 0, "samples": 0, "agent_samples": 0, "collisions": 0}
     for t in tasks:
         side, _ = check_shard(shard_dir / (shard_name(t.episode) + ".h5"))
@@ -523,8 +622,31 @@ def generate(
         totals["collisions"] += side.get("collisions", 0)
     summary.update(totals)
     summary["content_hash"] = dataset_hash(out)
+    # index.json holds what the data is, not how this run went (that is in the log), so
+    # a fresh run and a resumed one write the same bytes.
     _write_meta(out / INDEX_JSON, summary, out)
-    return summary
+    run_log.write({"run": this_run, "content_hash": summary["content_hash"]})
+    return {**summary, **this_run}
+
+
+class RunLog:
+    """Append-only JSON-lines log of a generation run (timings), beside the data.
+
+    Lines are written by the parent process only, flushed one by one; a line that
+    cannot be written (a full disk) is logged as a warning and dropped: timings are
+    never worth failing a run for.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+
+    def write(self, record: dict) -> None:
+        line = json.dumps({"time": time.strftime("%Y-%m-%dT%H:%M:%S"), **record}, sort_keys=True)
+        try:
+            with open(self.path, "a") as f:
+                f.write(line + "\n")
+        except OSError as exc:
+            log.warning("cannot write the run log %s: %s", self.path, exc)
 
 
 def _write_meta(path: Path, data: dict, out: Path) -> None:
@@ -564,13 +686,11 @@ def _run_ray(todo, by_name, cfg_d, shard_dir: Path, address, workers, done) -> N
             data, side = ray.get(ready[0])
             t = refs[ready[0]]
             path = shard_dir / (shard_name(t.episode) + ".h5")
-            tmp = path.with_name(path.name + ".tmp")
-            with open(tmp, "wb") as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-            atomic_write_text(path.with_suffix(".json"), json.dumps(side, indent=1, sort_keys=True))
+            atomic_write_bytes(path, data)
+            stored = {k: v for k, v in side.items() if k != TIMING_KEY}
+            atomic_write_text(
+                path.with_suffix(".json"), json.dumps(stored, indent=1, sort_keys=True)
+            )
             done(side)
     finally:
         if started:
@@ -586,6 +706,7 @@ __all__ = [
     "dataset_hash",
     "episode_seed",
     "generate",
+    "parse_scenario_spec",
     "plan_episodes",
     "resolve_scenarios",
     "run_episode",

@@ -96,6 +96,34 @@ def test_no_usable_junction(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+def test_gzipped_net_imports_like_the_plain_one(grid3, tmp_path):
+    import gzip
+
+    gz = tmp_path / "grid.net.xml.gz"
+    gz.write_bytes(gzip.compress(open(grid3, "rb").read()))
+    assert [c.id for c in list_junctions(read_net(gz))] == [
+        c.id for c in list_junctions(read_net(grid3))
+    ]
+    files = import_net(gz, tmp_path / "imp", junction="auto")
+    plain = import_net(grid3, tmp_path / "plain", junction="auto")
+    assert files.name == "grid" and files.junction_id == plain.junction_id == "B1"
+    # The scenario folder holds the net uncompressed, so every reader of it sees XML.
+    assert files.net.read_bytes() == open(grid3, "rb").read()
+    assert files.routes.read_text() == plain.routes.read_text()
+    # Through the CLI too (the papercut: "not well-formed XML").
+    from click.testing import CliRunner
+
+    from scenarios.cli import scenario
+
+    res = CliRunner().invoke(scenario, ["import", str(gz), "--out", str(tmp_path / "cli")])
+    assert res.exit_code == 0, res.output
+    assert "around junction B1" in res.output
+    trunc = tmp_path / "trunc.net.xml.gz"
+    trunc.write_bytes(gz.read_bytes()[:200])
+    with pytest.raises(NetError, match="gzip file but cannot be decompressed"):
+        read_net(trunc)
+
+
 def test_bad_files(grid3, tmp_path):
     with pytest.raises(FileNotFoundError, match="does not exist"):
         import_net(tmp_path / "missing.net.xml", tmp_path / "x")

@@ -13,8 +13,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.dataset import SHARD_DIR, DatasetError, SyntheticDataset, check_shard
-from sim.generate import GenerateConfig, generate, plan_episodes
+from sim.dataset import SHARD_DIR, DatasetError, SyntheticDataset, check_shard, sha256_file
+from sim.generate import (
+    LOG_NAME,
+    GenerateConfig,
+    ScenarioItem,
+    generate,
+    parse_scenario_spec,
+    plan_episodes,
+)
 
 pytestmark = pytest.mark.sumo
 
@@ -30,6 +37,15 @@ def fast_config(**over) -> GenerateConfig:
     d = json.loads(json.dumps(FAST))
     d.update(over)
     return GenerateConfig.from_dict(d)
+
+
+def file_digests(root: Path) -> dict[str, str]:
+    """sha256 of every file under ``root`` but the run log, by relative path."""
+    return {
+        str(p.relative_to(root)): sha256_file(p)
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and p.name != LOG_NAME
+    }
 
 
 def test_plan_is_deterministic_and_round_robin():
@@ -55,6 +71,15 @@ def test_same_command_same_hash_and_real_samples(tmp_path):
     s1 = generate("urban-4way-signal", 2, tmp_path / "a", seed=3, config=cfg, progress=False)
     s2 = generate("urban-4way-signal", 2, tmp_path / "b", seed=3, config=cfg, progress=False)
     assert s1["content_hash"] == s2["content_hash"]
+    # Not only the content: every file has the same bytes (HDF5 shards, sidecars, index,
+    # scenario folders); the timings went to the log, which is the only file that differs.
+    da, db = file_digests(tmp_path / "a"), file_digests(tmp_path / "b")
+    assert da == db and any(k.endswith(".h5") for k in da) and "index.json" in da
+    timings = [json.loads(line) for line in (tmp_path / "a" / LOG_NAME).read_text().splitlines()]
+    assert [t["episode"] for t in timings[:2]] == [0, 1] and timings[0]["wall_s"] > 0
+    assert "wall_s" not in json.loads((tmp_path / "a" / "index.json").read_text())
+    side = json.loads((tmp_path / "a" / SHARD_DIR / "ep_000000.json").read_text())
+    assert not {"wall_s", "record_fps", "record_wall_s"} & set(side)
     assert s1["samples"] > 0 and s1["agent_samples"] >= s1["samples"]
     s3 = generate("urban-4way-signal", 2, tmp_path / "c", seed=4, config=cfg, progress=False)
     assert s3["content_hash"] != s1["content_hash"]
@@ -168,6 +193,43 @@ def test_sigkill_then_resume_gives_the_same_hash(tmp_path):
     )
     assert res.returncode == 0, res.stderr
     assert json.loads((out / "index.json").read_text())["content_hash"] == ref_hash
+    # The resumed dataset has the same bytes as the uninterrupted one, file by file.
+    assert file_digests(out) == file_digests(tmp_path / "ref")
+
+
+def test_scenario_spec_items_and_errors(tmp_path):
+    folder = tmp_path / "scen"
+    folder.mkdir()
+    assert parse_scenario_spec(f"{folder},t-junction,random:3") == [
+        ScenarioItem("folder", str(folder)),
+        ScenarioItem("preset", "t-junction"),
+        ScenarioItem("random", 3),
+    ]
+    assert parse_scenario_spec(str(folder)) == [ScenarioItem("folder", str(folder))]
+    with pytest.raises(DatasetError, match="unknown scenario 'nowhere'.*presets"):
+        parse_scenario_spec("t-junction,nowhere")
+    with pytest.raises(DatasetError, match="two random:N items"):
+        parse_scenario_spec("random:2,random:3")
+    with pytest.raises(DatasetError, match="expected random:N"):
+        parse_scenario_spec("random:x")
+
+
+def test_folders_presets_and_random_mix_in_one_dataset(tmp_path):
+    from scenarios.build import build
+    from scenarios.presets import get_preset
+
+    build(get_preset("priority-4way"), tmp_path / "one" / "priority-4way")
+    build(get_preset("skewed-4way"), tmp_path / "two")
+    spec = f"{tmp_path / 'one'},{tmp_path / 'two'},t-junction,random:1"
+    cfg = fast_config(rasterizer="none")
+    s = generate(spec, 4, tmp_path / "d", seed=5, config=cfg, progress=False)
+    meta = json.loads((tmp_path / "d" / "dataset.json").read_text())
+    assert meta["scenarios"] == ["priority-4way", "skewed-4way", "t-junction", "random-0000"]
+    assert [e["scenario"] for e in meta["episodes"]] == meta["scenarios"]
+    assert s["frames"] == 4 * 80
+    # A scenario named twice is refused by name.
+    with pytest.raises(DatasetError, match=r"names scenarios \['t-junction'\] more than once"):
+        generate("t-junction,t-junction", 1, tmp_path / "e", config=cfg, progress=False)
 
 
 @pytest.mark.ray
