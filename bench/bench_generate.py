@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 HID_FRAMES = 59_400
-"""Frames of a HID-scale training set (the issue's goal)."""
+"""Frames of a HID-scale training set (the goal of the generation benchmark)."""
 GOAL_MIN = 30.0
 """HID-scale generation with LiDAR samples must take at most this many minutes on 2 cores."""
 HID_RECORD = {"duration_s": 40.0, "max_egos": 6}

@@ -154,7 +154,7 @@ def bench_hid(sz: BenchSizes) -> BenchResult:
 
 
 def bench_generate(sz: BenchSizes) -> BenchResult:
-    """Issue 12: HID-scale generation with LiDAR samples, extrapolated from N episodes."""
+    """HID-scale generation with LiDAR samples, extrapolated from N episodes."""
     mod = load_script("bench_generate")
     quick = sz.name == "quick"
     episodes = 2 if quick else 8
@@ -396,7 +396,7 @@ BENCHMARKS: dict[str, Callable[[BenchSizes], BenchResult]] = {
     "drogon": bench_drogon,
     "ethucy": bench_ethucy,
 }
-"""name -> benchmark, in table order (by the issue that asked for it)."""
+"""name -> benchmark, in table order (the pipeline from scenarios to closed loop)."""
 
 
 def resolve_names(names: list[str] | tuple[str, ...] | None) -> list[str]:
