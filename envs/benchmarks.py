@@ -396,7 +396,7 @@ BENCHMARKS: dict[str, Callable[[BenchSizes], BenchResult]] = {
     "drogon": bench_drogon,
     "ethucy": bench_ethucy,
 }
-"""name -> benchmark, in table order (the pipeline from scenarios to closed loop)."""
+"""name -> benchmark, in the order of the table."""
 
 
 def resolve_names(names: list[str] | tuple[str, ...] | None) -> list[str]:
