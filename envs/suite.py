@@ -9,7 +9,6 @@ both backends and any worker count give the same rows.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
 import math
@@ -23,6 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from envs import metrics as M
+from scenarios.atomic import atomic_write_text
+from sim.parallel import folder_bytes, keyed_seed, run_ray, unpack_folder
 
 log = logging.getLogger(__name__)
 
@@ -138,8 +139,7 @@ class Task:
 
 def episode_seed(suite_seed: int, scenario: str, episode: int) -> int:
     """A stable 31-bit seed per (suite seed, scenario name, episode)."""
-    h = hashlib.sha256(f"{suite_seed}/{scenario}/{episode}".encode()).digest()
-    return int.from_bytes(h[:4], "little") & 0x7FFFFFFF
+    return keyed_seed(suite_seed, scenario, episode)
 
 
 def combos(cfg: SuiteConfig) -> list[tuple[str, str]]:
@@ -356,10 +356,7 @@ def _local_worker(args: tuple[Task, SuiteConfig]) -> list[dict]:
 def _ray_worker(blob: dict[str, bytes], task_d: dict, cfg_d: dict) -> list[dict]:
     """A Ray task without a shared filesystem: scenario files in, a row out."""
     with tempfile.TemporaryDirectory() as tmp:
-        root = Path(tmp) / task_d["scenario"]
-        for rel, data in blob.items():
-            (root / rel).parent.mkdir(parents=True, exist_ok=True)
-            (root / rel).write_bytes(data)
+        root = unpack_folder(blob, Path(tmp) / task_d["scenario"])
         cfg = SuiteConfig(**{**cfg_d, "video_dir": None})
         task = Task(**{**task_d, "scenario_root": str(root), "video": False})
         try:
@@ -460,36 +457,18 @@ def run_suite(
 
 
 def _run_ray(tasks, cfg, roots, workers, address, got) -> None:
-    try:
-        import ray
-    except ImportError as exc:
-        raise SuiteError("--backend ray needs Ray: pip install 'drogon-sim[ray]'") from exc
-    started = False
-    if not ray.is_initialized():
-        kw = {"address": address} if address else {"num_cpus": workers}
-        ray.init(log_to_driver=False, include_dashboard=False, **kw)
-        started = True
-    try:
-        remote = ray.remote(num_cpus=1)(_ray_worker)
-        blobs = {
-            name: ray.put(
-                {
-                    str(p.relative_to(root)): p.read_bytes()
-                    for p in sorted(Path(root).rglob("*"))
-                    if p.is_file()
-                }
-            )
-            for name, root in roots.items()
-        }
-        cfg_d = dataclasses.asdict(cfg)
-        refs = [remote.remote(blobs[t.scenario], dataclasses.asdict(t), cfg_d) for t in tasks]
-        pending = list(refs)
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            got(ray.get(ready[0]))
-    finally:
-        if started:
-            ray.shutdown()
+    cfg_d = dataclasses.asdict(cfg)
+    shared = {name: folder_bytes(root) for name, root in roots.items()}
+    run_ray(
+        _ray_worker,
+        tasks,
+        lambda t, refs: (refs[t.scenario], dataclasses.asdict(t), cfg_d),
+        lambda t, row: got(row),
+        workers,
+        address,
+        shared,
+        error=SuiteError,
+    )
 
 
 def summarize(rows: list[dict], by_scenario: bool = False) -> list[dict]:
@@ -539,7 +518,5 @@ def write_json(result: dict, path: str | Path) -> Path:
     """Write the suite result atomically."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(result, indent=1, sort_keys=True, default=str))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(result, indent=1, sort_keys=True, default=str))
     return path

@@ -13,7 +13,6 @@ is ever left to pass for a valid one, and the same command resumes.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import hashlib
 import json
@@ -43,6 +42,13 @@ from sim.dataset import (
     check_shard,
     shard_name,
     write_shard,
+)
+from sim.parallel import (
+    episode_seed,
+    folder_bytes,
+    run_ray,
+    single_threaded_children,
+    unpack_folder,
 )
 from sim.recorder import RecordConfig, record_episode
 from sim.windows import WindowConfig, ego_windows
@@ -124,11 +130,6 @@ class EpisodeTask:
     episode: int
     scenario: str
     seed: int
-
-
-def episode_seed(dataset_seed: int, episode: int) -> int:
-    """SUMO seed of an episode: a pure function of the dataset seed and the index."""
-    return int(np.random.SeedSequence([int(dataset_seed), int(episode)]).generate_state(1)[0] >> 1)
 
 
 def plan_episodes(scenario_names: list[str], episodes: int, seed: int) -> list[EpisodeTask]:
@@ -398,43 +399,13 @@ def _worker(args: tuple[str, dict, dict, str]) -> dict:
 def _ray_worker(scen_files: dict[str, bytes], name: str, task_d: dict, cfg_d: dict) -> tuple:
     """Run an episode on a Ray worker with no shared filesystem: files in, bytes out."""
     with tempfile.TemporaryDirectory() as tmp:
-        root = Path(tmp) / name
-        for rel, data in scen_files.items():
-            (root / rel).parent.mkdir(parents=True, exist_ok=True)
-            (root / rel).write_bytes(data)
+        root = unpack_folder(scen_files, Path(tmp) / name)
         shard = Path(tmp) / (shard_name(task_d["episode"]) + ".h5")
         side = _worker((str(root), task_d, cfg_d, str(shard)))
         return shard.read_bytes(), side
 
 
-def _folder_bytes(root: Path) -> dict[str, bytes]:
-    return {
-        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
-    }
-
-
 # ---------------------------------------------------------------------- the whole run
-_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-@contextlib.contextmanager
-def single_threaded_children():
-    """One BLAS/OpenMP thread per worker process: W workers use W cores, not W x cores.
-
-    Spawned children read these at start-up; the parent's own settings come back after.
-    """
-    old = {k: os.environ.get(k) for k in _THREAD_VARS}
-    os.environ.update({k: "1" for k in _THREAD_VARS})
-    try:
-        yield
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 def _prepare_out(out: Path, meta: dict, overwrite: bool) -> None:
     if out.exists() and not out.is_dir():
         raise DatasetError(f"--out {out} exists and is not a folder")
@@ -663,38 +634,19 @@ def _write_meta(path: Path, data: dict, out: Path) -> None:
 
 
 def _run_ray(todo, by_name, cfg_d, shard_dir: Path, address, workers, done) -> None:
-    try:
-        import ray
-    except ImportError as exc:
-        raise DatasetError("--backend ray needs Ray: pip install 'drogon-sim[ray]'") from exc
-    started = False
-    if not ray.is_initialized():
-        kw = {"address": address} if address else {"num_cpus": workers}
-        env = {"env_vars": {k: "1" for k in _THREAD_VARS}}
-        ray.init(log_to_driver=False, include_dashboard=False, runtime_env=env, **kw)
-        started = True
-    try:
-        remote = ray.remote(num_cpus=1)(_ray_worker)
-        blobs = {name: ray.put(_folder_bytes(f.root)) for name, f in by_name.items()}
-        refs = {
-            remote.remote(blobs[t.scenario], t.scenario, dataclasses.asdict(t), cfg_d): t
-            for t in todo
-        }
-        pending = list(refs)
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            data, side = ray.get(ready[0])
-            t = refs[ready[0]]
-            path = shard_dir / (shard_name(t.episode) + ".h5")
-            atomic_write_bytes(path, data)
-            stored = {k: v for k, v in side.items() if k != TIMING_KEY}
-            atomic_write_text(
-                path.with_suffix(".json"), json.dumps(stored, indent=1, sort_keys=True)
-            )
-            done(side)
-    finally:
-        if started:
-            ray.shutdown()
+    def args_of(t: EpisodeTask, refs: dict) -> tuple:
+        return (refs[t.scenario], t.scenario, dataclasses.asdict(t), cfg_d)
+
+    def got(t: EpisodeTask, result: tuple) -> None:
+        data, side = result
+        path = shard_dir / (shard_name(t.episode) + ".h5")
+        atomic_write_bytes(path, data)
+        stored = {k: v for k, v in side.items() if k != TIMING_KEY}
+        atomic_write_text(path.with_suffix(".json"), json.dumps(stored, indent=1, sort_keys=True))
+        done(side)
+
+    shared = {name: folder_bytes(f.root) for name, f in by_name.items()}
+    run_ray(_ray_worker, todo, args_of, got, workers, address, shared, error=DatasetError)
 
 
 __all__ = [
@@ -710,4 +662,5 @@ __all__ = [
     "plan_episodes",
     "resolve_scenarios",
     "run_episode",
+    "single_threaded_children",
 ]
