@@ -186,7 +186,7 @@ def test_disk_full_while_writing_a_shard_leaves_no_partial_file(
     # The sidecar write failing: the old file stays as it was and no .tmp is left.
     monkeypatch.setattr(ds_mod, "_dataset", real)
     side = root / SHARD_DIR / "ep_000000.json"
-    monkeypatch.setattr(ds_mod.os, "fsync", enospc)
+    monkeypatch.setattr(os, "fsync", enospc)  # the atomic-write helper fsyncs the .tmp
     with pytest.raises(OSError):
         atomic_write_text(side, "{}")
     assert side.read_bytes() == before["ep_000000.json"]
