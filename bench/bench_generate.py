@@ -119,11 +119,11 @@ def main() -> int:
         f"(goal <= {GOAL_MIN:.0f} min)"
     )
     if args.json:
+        from scenarios.atomic import atomic_write_text
+
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(m, indent=1, sort_keys=True))
-        os.replace(tmp, path)
+        atomic_write_text(path, json.dumps(m, indent=1, sort_keys=True))
     return 0
 
 

@@ -20,6 +20,7 @@ import click
 from envs.bench_sizes import FULL, QUICK
 from envs.bench_table import format_markdown
 from envs.benchmarks import BENCHMARKS, BenchReport, resolve_names
+from scenarios.atomic import atomic_write_text
 
 
 def _split(values: tuple[str, ...]) -> list[str]:
@@ -62,9 +63,7 @@ def report_markdown(report: BenchReport, machine: dict, created: str, total_s: f
 
 def _write_atomic(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    atomic_write_text(path, text)
 
 
 @click.command("bench")

@@ -9,10 +9,11 @@ believed to be the return intensity, hence :data:`INTENSITY_FIELDS`' order.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from scenarios.atomic import atomic_path
 
 PLY_TYPES: dict[str, str] = {
     "char": "i1",
@@ -221,24 +222,16 @@ def write_ply(path: str | Path, fields: dict[str, np.ndarray], binary: bool = Tr
     header += [f"element vertex {n}"]
     header += [f"property {_NUMPY_TO_PLY[a.dtype.str[1:]]} {k}" for k, a in cols.items()]
     header += ["end_header"]
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(("\n".join(header) + "\n").encode("ascii"))
-            if binary:
-                dt = np.dtype([(k, "<" + a.dtype.str[1:]) for k, a in cols.items()])
-                rec = np.empty(n, dtype=dt)
-                for k, a in cols.items():
-                    rec[k] = a
-                f.write(rec.tobytes())
-            else:
-                digits = {"f4": "%.9g", "f8": "%.17g"}  # enough to round-trip exactly
-                fmts = [digits.get(a.dtype.str[1:], "%d") for a in cols.values()]
-                table = np.column_stack([a.astype(np.float64) for a in cols.values()])
-                np.savetxt(f, table, fmt=fmts, delimiter=" ")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path, fsync=False) as tmp, open(tmp, "wb") as f:
+        f.write(("\n".join(header) + "\n").encode("ascii"))
+        if binary:
+            dt = np.dtype([(k, "<" + a.dtype.str[1:]) for k, a in cols.items()])
+            rec = np.empty(n, dtype=dt)
+            for k, a in cols.items():
+                rec[k] = a
+            f.write(rec.tobytes())
+        else:
+            digits = {"f4": "%.9g", "f8": "%.17g"}  # enough to round-trip exactly
+            fmts = [digits.get(a.dtype.str[1:], "%d") for a in cols.values()]
+            table = np.column_stack([a.astype(np.float64) for a in cols.values()])
+            np.savetxt(f, table, fmt=fmts, delimiter=" ")
