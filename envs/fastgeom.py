@@ -259,3 +259,137 @@ def project_on_path(
         np.ascontiguousarray(s, f),
         np.ascontiguousarray(xy, f).reshape(-1, 2),
     )
+
+
+@numba.njit(cache=True)
+def _speed_profiles(
+    v, a0, targets, jerk_down, jerk_up, limit_jerk, v_max, t_n, dt
+):  # pragma: no cover
+    c_n = targets.shape[0]
+    out = np.empty((c_n, t_n))
+    v_top = max(v_max, v)
+    for c in range(c_n):
+        a, vv, s = a0, v, 0.0
+        for i in range(t_n):
+            if limit_jerk:
+                a = min(max(targets[c], a - jerk_down * dt), a + jerk_up * dt)
+            else:
+                a = targets[c]
+            v_new = min(max(vv + a * dt, 0.0), v_top)
+            s = s + 0.5 * (vv + v_new) * dt
+            vv = v_new
+            out[c, i] = s
+    return out
+
+
+def speed_profiles(
+    v_mps: float,
+    a0_mps2: float,
+    targets_mps2: np.ndarray,
+    jerk_down_mps3: float,
+    jerk_up_mps3: float,
+    limit_jerk: bool,
+    v_max_mps: float,
+    steps: int,
+    dt_s: float,
+) -> np.ndarray:
+    """Compiled :func:`envs.planners.speed_profiles` (same arguments and result).
+
+    Returns:
+        ``(C, steps)`` arc lengths (m) travelled at ``dt_s .. steps * dt_s``.
+    """
+    return _speed_profiles(
+        float(v_mps),
+        float(a0_mps2),
+        np.ascontiguousarray(targets_mps2, np.float64).reshape(-1),
+        float(jerk_down_mps3),
+        float(jerk_up_mps3),
+        bool(limit_jerk),
+        float(v_max_mps),
+        int(steps),
+        float(dt_s),
+    )
+
+
+@numba.njit(cache=True)
+def _disc_hits(
+    e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon
+):  # pragma: no cover
+    c_n, t_n = e_xy.shape[0], e_xy.shape[1]
+    n, k_n = fut.shape[0], fut.shape[1]
+    hit = np.zeros((c_n, n, k_n), np.bool_)
+    hit_soon = np.zeros((c_n, n, k_n), np.bool_)
+    third = 1.0 / 3.0
+    a_disc = np.empty((t_n, 3, 2))
+    for i in range(n):
+        lim = (a_r[i] + e_r + margin) ** 2
+        for k in range(k_n):
+            # the agent's three discs along its direction of travel at every step
+            px, py = pos0[i, 0], pos0[i, 1]
+            for t in range(t_n):
+                fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
+                dx, dy = fx - px, fy - py
+                nrm = math.sqrt(dx * dx + dy * dy)
+                if nrm > 0.05:
+                    ux, uy = dx / max(nrm, 1e-9), dy / max(nrm, 1e-9)
+                else:
+                    ux, uy = h0[i, 0], h0[i, 1]
+                for j in range(3):
+                    off = a_len[i] * (j - 1) * third
+                    a_disc[t, j, 0] = fx + off * ux
+                    a_disc[t, j, 1] = fy + off * uy
+                px, py = fx, fy
+            for c in range(c_n):
+                for t in range(t_n):
+                    found = False
+                    for je in range(3):
+                        off = e_len * (je - 1) * third
+                        ex = e_xy[c, t, 0] + off * e_dir[c, t, 0]
+                        ey = e_xy[c, t, 1] + off * e_dir[c, t, 1]
+                        for ja in range(3):
+                            ddx, ddy = a_disc[t, ja, 0] - ex, a_disc[t, ja, 1] - ey
+                            if ddx * ddx + ddy * ddy < lim:
+                                found = True
+                                break
+                        if found:
+                            break
+                    if found:
+                        hit[c, i, k] = True
+                        hit_soon[c, i, k] = t < soon
+                        break
+    return hit, hit_soon
+
+
+def disc_hits(
+    e_xy: np.ndarray,
+    e_dir: np.ndarray,
+    e_len_m: float,
+    e_r_m: float,
+    fut: np.ndarray,
+    pos0: np.ndarray,
+    h0: np.ndarray,
+    a_len_m: np.ndarray,
+    a_r_m: np.ndarray,
+    margin_m: float,
+    soon_steps: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Compiled :func:`envs.planners.disc_hits` (same arguments and result).
+
+    Returns:
+        ``(C, n, K)`` bool: candidate c and sample k of agent i come within the
+        margin at some step, and ``(C, n, K)`` bool: they do before ``soon_steps``.
+    """
+    f = np.float64
+    return _disc_hits(
+        np.ascontiguousarray(e_xy, f),
+        np.ascontiguousarray(e_dir, f),
+        float(e_len_m),
+        float(e_r_m),
+        np.ascontiguousarray(fut, f),
+        np.ascontiguousarray(pos0, f).reshape(-1, 2),
+        np.ascontiguousarray(h0, f).reshape(-1, 2),
+        np.ascontiguousarray(a_len_m, f).reshape(-1),
+        np.ascontiguousarray(a_r_m, f).reshape(-1),
+        float(margin_m),
+        int(soon_steps),
+    )

@@ -16,13 +16,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from envs import fastgeom
 from envs import infractions as I
 from envs import metrics as M
 from envs.actions import EgoCommand, make_action_type
 from envs.config import IntersectionConfig
 from envs.ego import EGO_ID, Ego, EgoInsertionError
 from envs.episode import CollisionEvent, EpisodeLog
-from envs.geometry import box_corners, boxes_overlap
 from envs.observations import SIGNAL_RANGE_M, EgoView, make_observation_types, nearest_agents
 from envs.road import road_map
 from envs.scenario_source import demand_end_s, resolve_scenario
@@ -351,15 +351,12 @@ class SumoDrivingEnv(gym.Env):
         others = {b if a == EGO_ID else a: "sumo" for a, b in frame.collisions if EGO_ID in (a, b)}
         if ag.ids:
             st = self.ego.state
-            d = np.hypot(ag.xy_m[:, 0] - st.xy_m[0], ag.xy_m[:, 1] - st.xy_m[1])
-            # boxes can only touch if their centres are within the sum of half-diagonals
-            near = np.flatnonzero(d <= 0.5 * (self._ego_diag_m + np.hypot(ag.length_m, ag.width_m)))
-            if near.size:
-                corners = box_corners(
-                    ag.xy_m[near], ag.yaw_rad[near], ag.length_m[near], ag.width_m[near]
-                )
-                for k in near[boxes_overlap(self._ego_corners(), corners)]:
-                    others.setdefault(ag.ids[k], "geometry")
+            # = box_corners + boxes_overlap for the boxes near enough to touch (compiled)
+            for k in fastgeom.overlapping(
+                self._ego_corners(), ag.xy_m, ag.yaw_rad, ag.length_m, ag.width_m,
+                st.xy_m, 0.5 * self._ego_diag_m,
+            ):  # fmt: skip
+                others.setdefault(ag.ids[k], "geometry")
         if not others:
             return False
         st = self.ego.state
@@ -424,7 +421,7 @@ class SumoDrivingEnv(gym.Env):
 
     def _log_step(self, offroad_m: float) -> None:
         st, ag = self.ego.state, self.agents
-        ttc = M.time_to_collision_s(
+        ttc = fastgeom.time_to_collision_s(  # = M.time_to_collision_s, compiled
             st.xy_m,
             st.yaw_rad,
             st.speed_mps,
@@ -434,6 +431,10 @@ class SumoDrivingEnv(gym.Env):
             ag.speed_mps,
             ag.length_m,
             ag.width_m,
+            M.TTC_HORIZON_S,
+            M.TTC_STEP_S,
+            M.STOPPED_SPEED_MPS,
+            M.SAME_DIRECTION_RAD,
         )
         self.episode.append(
             round(self.sim.time_s - self._t0, 6),

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from envs import fastgeom
 from envs.observations import AGENT_FEATURES, EGO_FEATURES
 
 _E = {k: i for i, k in enumerate(EGO_FEATURES)}
@@ -118,7 +119,7 @@ def leader(obs: dict) -> tuple[float | None, float]:
     rows = np.flatnonzero(ag[:, _A["present"]] > 0.5)
     if rows.size:
         xy = ag[rows][:, [_A["x_m"], _A["y_m"]]].astype(np.float64)
-        sa, lat, tan = project_on_path(path, s, xy)
+        sa, lat, tan = fastgeom.project_on_path(path, s, xy)  # = project_on_path, compiled
         head = ag[rows][:, [_A["cos_h"], _A["sin_h"]]].astype(np.float64)
         along = np.einsum("ak,ak->a", head, tan)
         ok = (sa > 0.0) & (lat < LANE_HALF_WIDTH_M) & (along > SAME_DIRECTION_COS) & (sa < s[-1])
@@ -215,6 +216,97 @@ def _disc_offsets(length: np.ndarray) -> np.ndarray:
     return np.asarray(length, np.float64)[..., None] * np.array([-1 / 3, 0.0, 1 / 3])
 
 
+def speed_profiles(
+    v_mps: float,
+    a0_mps2: float,
+    targets_mps2: np.ndarray,
+    jerk_down_mps3: float,
+    jerk_up_mps3: float,
+    limit_jerk: bool,
+    v_max_mps: float,
+    steps: int,
+    dt_s: float,
+) -> np.ndarray:
+    """Arc lengths travelled by jerk-limited speed profiles (NumPy reference of
+    :func:`envs.fastgeom.speed_profiles`).
+
+    Each profile starts at speed ``v_mps`` and acceleration ``a0_mps2`` and moves the
+    acceleration towards its target at the jerk limits (at once without
+    ``limit_jerk``); the speed stays in ``[0, max(v_max_mps, v_mps)]``.
+
+    Returns:
+        ``(C, steps)`` arc lengths (m) at ``dt_s .. steps * dt_s``.
+    """
+    targets = np.asarray(targets_mps2, np.float64)
+    a = np.full(len(targets), float(a0_mps2))
+    vv = np.full(len(targets), float(v_mps))
+    s = np.zeros(len(targets))
+    out = np.empty((len(targets), steps))
+    for i in range(steps):
+        if limit_jerk:
+            a = np.minimum(np.maximum(targets, a - jerk_down_mps3 * dt_s), a + jerk_up_mps3 * dt_s)
+        else:
+            a = targets
+        v_new = np.minimum(np.maximum(vv + a * dt_s, 0.0), max(v_max_mps, v_mps))
+        s = s + 0.5 * (vv + v_new) * dt_s
+        vv = v_new
+        out[:, i] = s
+    return out
+
+
+def disc_hits(
+    e_xy: np.ndarray,
+    e_dir: np.ndarray,
+    e_len_m: float,
+    e_r_m: float,
+    fut: np.ndarray,
+    pos0: np.ndarray,
+    h0: np.ndarray,
+    a_len_m: np.ndarray,
+    a_r_m: np.ndarray,
+    margin_m: float,
+    soon_steps: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which candidate profiles conflict with which predicted samples (NumPy
+    reference of :func:`envs.fastgeom.disc_hits`).
+
+    Ego and agents are three discs along their bodies (at -L/3, 0, +L/3, radius
+    ``hypot(L/6, W/2)``); a conflict is any pair of discs closer than the sum of
+    radii plus ``margin_m`` at the same step.
+
+    Args:
+        e_xy, e_dir: ``(C, T, 2)`` ego centres and unit headings per candidate.
+        e_len_m, e_r_m: ego length and disc radius.
+        fut: ``(n, K, T, 2)`` agent centres; pos0: ``(n, 2)`` their centres now.
+        h0: ``(n, 2)`` unit headings now (used while an agent barely moves).
+        a_len_m, a_r_m: ``(n,)`` agent lengths and disc radii.
+        soon_steps: steps counted as "soon".
+
+    Returns:
+        ``(C, n, K)`` bool conflicts at any step, and ``(C, n, K)`` bool conflicts
+        whose first step is before ``soon_steps``.
+    """
+    k = fut.shape[1]
+    step = np.diff(np.concatenate([np.repeat(pos0[:, None, None], k, 1), fut], axis=2), axis=2)
+    norm = np.linalg.norm(step, axis=-1, keepdims=True)
+    f_dir = np.where(norm > 0.05, step / np.maximum(norm, 1e-9), h0[:, None, None])  # (n, K, T, 2)
+    a_off = _disc_offsets(a_len_m)  # (n, 3)
+    a_disc = (
+        fut[..., None, :] + a_off[:, None, None, :, None] * f_dir[..., None, :]
+    )  # (n, K, T, 3, 2)
+    e_off = _disc_offsets(np.float64(e_len_m))  # (3,)
+    e_disc = e_xy[:, :, None, :] + e_off[None, None, :, None] * e_dir[:, :, None, :]  # (C, T, 3, 2)
+    diff = (
+        a_disc[None, :, :, :, :, None, :] - e_disc[:, None, None, :, None, :, :]
+    )  # (C, n, K, T, 3, 3, 2)
+    d2 = np.einsum("...k,...k->...", diff, diff)
+    lim = (a_r_m + e_r_m + margin_m) ** 2  # (n,)
+    hit_t = (d2 < lim[None, :, None, None, None, None]).any(axis=(4, 5))  # (C, n, K, T)
+    hit = hit_t.any(axis=3)
+    first = np.argmax(hit_t, axis=3)
+    return hit, hit & (first < soon_steps)
+
+
 def curve_speed_accel(obs: dict, v: float, p: PredictionPlannerParams) -> float:
     """Acceleration that keeps the ego within the curve speed of the path ahead.
 
@@ -284,9 +376,10 @@ class PredictionAwarePlanner(Planner):
     4. **Choice.** The fastest candidate with risk <= ``max_risk``, capped by
        ``a_cap``. If none is safe, the emergency targets are scored too (reached
        at once) if every comfortable profile conflicts within
-       ``emergency_within_s``; the least risky profile is taken, on ties the one
-       whose first conflict comes latest (it leaves the most time to resolve it),
-       then the faster.
+       ``emergency_within_s``; the least risky profile is taken, the faster on
+       ties (a profile that cannot avoid a conflict should at least clear it
+       sooner; braking that only postpones it leaves the ego hesitating in the
+       way).
     5. **Command.** The chosen target is approached at the jerk limits, except
        emergency braking and a cap below ``-jerk_down_mps3 * dt`` of the last
        command, which apply at once.
@@ -302,7 +395,6 @@ class PredictionAwarePlanner(Planner):
         self.idm = IdmPlanner(idm)
         self.last_risks: dict[float, float] = {}
         self.last_soon_risks: dict[float, float] = {}
-        self.last_first_hit_s: dict[float, float] = {}
         self._a_prev: float | None = None
 
     def reset(self) -> None:
@@ -325,26 +417,6 @@ class PredictionAwarePlanner(Planner):
         gap, v_lead = leader(obs)
         return min(acc_accel(v, v0, gap, v_lead, ip), curve_speed_accel(obs, v, p))
 
-    def _profiles(
-        self, v: float, a0: float, targets: np.ndarray, jerk: bool, v_max: float, t_n: int
-    ) -> np.ndarray:
-        """``(C, T)`` arc lengths travelled at 0.1 s .. T * 0.1 s."""
-        p, dt = self.params, 0.1
-        a = np.full(len(targets), a0)
-        vv = np.full(len(targets), v)
-        s = np.zeros(len(targets))
-        out = np.empty((len(targets), t_n))
-        for i in range(t_n):
-            if jerk:
-                a = np.clip(targets, a - p.jerk_down_mps3 * dt, a + p.jerk_up_mps3 * dt)
-            else:
-                a = targets
-            v_new = np.clip(vv + a * dt, 0.0, max(v_max, v))
-            s = s + 0.5 * (vv + v_new) * dt
-            vv = v_new
-            out[:, i] = s
-        return out
-
     def profile_risks(self, obs: dict, emergency: bool = False) -> dict[float, float]:
         """Collision probability of every candidate target acceleration (steps 2-3)."""
         p = self.params
@@ -361,14 +433,15 @@ class PredictionAwarePlanner(Planner):
         accs = np.asarray(p.emergency_accels_mps2 if emergency else p.accels_mps2, np.float64)
         risks = dict.fromkeys((float(a) for a in accs), 0.0)
         soon_risks = dict(risks)
-        self.last_first_hit_s.update(dict.fromkeys(risks, math.inf))
         v = float(ego[_E["speed_mps"]])
         a0 = self._a_prev if self._a_prev is not None else 0.0
         v_max = self.idm.params.speed_limit_factor * float(ego[_E["speed_limit_mps"]])
         e_len, e_wid = float(ego[_E["length_m"]]), float(ego[_E["width_m"]])
         e_r = math.hypot(e_len / 6.0, e_wid / 2.0)
         # The ego's candidate centres along the path: (C, T) arc lengths, no reversing.
-        st = self._profiles(v, a0, accs, not emergency, v_max, t_n)  # (C, T)
+        st = fastgeom.speed_profiles(  # (C, T); = speed_profiles, compiled
+            v, a0, accs, p.jerk_down_mps3, p.jerk_up_mps3, not emergency, v_max, t_n, 0.1
+        )
         e_xy = along_path(path, s_path, st)  # (C, T, 2)
         e_next = along_path(path, s_path, st + 0.5)
         e_dir = (e_next - e_xy) / np.maximum(
@@ -400,33 +473,21 @@ class PredictionAwarePlanner(Planner):
         fut, w = fut[sel], obs["pred_weights"][sel].astype(np.float64)
         if k > 1 and np.all(np.ptp(fut, axis=1) < 1e-6):  # identical samples: score one
             fut, w = fut[:, :1], w.sum(axis=1, keepdims=True)
-        step = np.diff(
-            np.concatenate([np.repeat(pos0[sel][:, None, None], fut.shape[1], 1), fut], axis=2),
-            axis=2,
-        )
-        norm = np.linalg.norm(step, axis=-1, keepdims=True)
-        h0 = ag[sel][:, None, None, [_A["cos_h"], _A["sin_h"]]]
-        f_dir = np.where(norm > 0.05, step / np.maximum(norm, 1e-9), h0)  # (n, K, T, 2)
-        a_off = _disc_offsets(ag[sel, _A["length_m"]])  # (n, 3)
         a_r = np.hypot(ag[sel, _A["length_m"]] / 6.0, ag[sel, _A["width_m"]] / 2.0)  # (n,)
-        a_disc = (
-            fut[..., None, :] + a_off[:, None, None, :, None] * f_dir[..., None, :]
-        )  # (n, K, T, 3, 2)
-        e_off = _disc_offsets(np.float64(e_len))  # (3,)
-        e_disc = (
-            e_xy[:, :, None, :] + e_off[None, None, :, None] * e_dir[:, :, None, :]
-        )  # (C, T, 3, 2)
-        diff = (
-            a_disc[None, :, :, :, :, None, :] - e_disc[:, None, None, :, None, :, :]
-        )  # (C, n, K, T, 3, 3, 2)
-        d2 = np.einsum("...k,...k->...", diff, diff)
-        lim = (a_r + e_r + p.safety_margin_m) ** 2  # (n,)
-        hit_t = (d2 < lim[None, :, None, None, None, None]).any(axis=(4, 5))  # (C, n, K, T)
-        any_t = hit_t.any(axis=(1, 2))  # (C, T)
-        first = np.where(any_t.any(axis=1), np.argmax(any_t, axis=1), t_n)  # (C,)
-        self.last_first_hit_s.update({float(a): 0.1 * (f + 1) for a, f in zip(accs, first)})
-        soon = int(round(p.emergency_within_s / 0.1))
-        for h, out in ((hit_t.any(axis=3), risks), (hit_t[..., :soon].any(axis=3), soon_risks)):
+        hit, hit_soon = fastgeom.disc_hits(  # (C, n, K) each; = disc_hits, compiled
+            e_xy,
+            e_dir,
+            e_len,
+            e_r,
+            fut,
+            pos0[sel],
+            ag[sel][:, [_A["cos_h"], _A["sin_h"]]],
+            ag[sel, _A["length_m"]],
+            a_r,
+            p.safety_margin_m,
+            int(round(p.emergency_within_s / 0.1)),
+        )
+        for h, out in ((hit, risks), (hit_soon, soon_risks)):
             p_agent = np.clip(np.einsum("nk,cnk->cn", w, h.astype(np.float64)), 0.0, 1.0)
             risk = 1.0 - np.prod(1.0 - p_agent, axis=1)  # (C,)
             out.update({float(a): float(r) for a, r in zip(accs, risk, strict=True)})
@@ -439,10 +500,9 @@ class PredictionAwarePlanner(Planner):
         if self._a_prev is None:
             self._a_prev = float(np.clip(obs["ego"][_E["accel_mps2"]], -p.jerk_down_mps3, 2.0))
         a_cap = self.accel_cap(obs)
-        self.last_risks, self.last_soon_risks, self.last_first_hit_s = {}, {}, {}
+        self.last_risks, self.last_soon_risks = {}, {}
         risks = self.profile_risks(obs)
-        hit = self.last_first_hit_s
-        worst = lambda x: (risks[x], -hit[x], -x)  # noqa: E731 - risk, then the later conflict
+        worst = lambda x: (risks[x], -x)  # noqa: E731 - the least risky, then the faster
         safe = [a for a, r in risks.items() if r <= p.max_risk]
         hard = False
         if safe:

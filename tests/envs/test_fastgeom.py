@@ -10,7 +10,7 @@ import pytest
 from envs import fastgeom
 from envs import metrics as M
 from envs.geometry import box_corners, boxes_overlap
-from envs.planners import project_on_path
+from envs.planners import disc_hits, project_on_path, speed_profiles
 
 
 def _scene(rng: np.random.Generator, n: int, spread_m: float) -> dict:
@@ -82,3 +82,47 @@ def test_empty_inputs():
     assert ttc == math.inf
     box = box_corners(np.zeros(2), 0.0, 4.5, 1.8)
     assert fastgeom.overlapping(box, z2, z, z, z, np.zeros(2), 2.4).shape == (0,)
+
+
+def test_speed_profiles_equal_reference():
+    rng = np.random.default_rng(3)
+    targets = np.array([-8.0, -4.0, -1.0, 0.0, 1.0, 2.0])
+    for _ in range(50):
+        args = (
+            float(rng.uniform(0, 15)),
+            float(rng.uniform(-8, 2)),
+            targets,
+            3.5,
+            2.5,
+            bool(rng.integers(2)),
+            float(rng.uniform(5, 15)),
+            30,
+            0.1,
+        )
+        np.testing.assert_allclose(
+            fastgeom.speed_profiles(*args), speed_profiles(*args), rtol=0, atol=1e-9
+        )
+
+
+def test_disc_hits_equal_reference():
+    rng = np.random.default_rng(4)
+    hits = soon = 0
+    for _ in range(60):
+        c, n, k, t = 5, int(rng.integers(1, 5)), int(rng.integers(1, 4)), 20
+        e_xy = np.cumsum(rng.uniform(0, 1.5, (c, t, 1)) * np.array([1.0, 0.0]), axis=1)
+        e_dir = np.broadcast_to(np.array([1.0, 0.0]), (c, t, 2)).copy()
+        pos0 = rng.uniform(-15, 25, (n, 2))
+        vel = rng.normal(0, 6, (n, k, 1, 2))
+        fut = pos0[:, None, None] + vel * 0.1 * np.arange(1, t + 1)[None, None, :, None]
+        fut[0, 0, :3] = pos0[0]  # a standing start uses the heading now
+        h = rng.uniform(-math.pi, math.pi, n)
+        h0 = np.stack([np.cos(h), np.sin(h)], -1)
+        a_len = rng.uniform(0.5, 8.0, n)
+        a_r = np.hypot(a_len / 6.0, rng.uniform(0.5, 2.5, n) / 2.0)
+        args = (e_xy, e_dir, 4.5, math.hypot(0.75, 0.9), fut, pos0, h0, a_len, a_r, 1.0, 10)
+        got, want = fastgeom.disc_hits(*args), disc_hits(*args)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+        hits += int(want[0].sum())
+        soon += int(want[1].sum())
+    assert hits > 50 and 0 < soon < hits

@@ -73,28 +73,28 @@ def test_idm_free_road_leader_and_signal():
 
 
 def test_prediction_planner_brakes_for_predicted_crossing_car_blind_does_not():
-    # A car 20 m ahead and 20 m to the right, driving left at 10 m/s, crosses the ego's
-    # path at x = 20 m in 2 s, when the ego (10 m/s) would be there.
-    obs = _obs(agents=[(20.0, -20.0, 0.0, 10.0)])
-    crossing = np.stack([_line(20.0, -20.0, 0.0, 10.0)] * K)
+    # A car 30 m ahead and 30 m to the right, driving left at 10 m/s, crosses the ego's
+    # path at x = 30 m in 3 s, when the ego (10 m/s) would be there; comfortable
+    # braking (jerk-limited -4 m/s^2) stops the ego well before.
+    obs = _obs(agents=[(30.0, -30.0, 0.0, 10.0)])
+    crossing = np.stack([_line(30.0, -30.0, 0.0, 10.0)] * K)
     blind = make_planner("idm").act(obs)[0]
     aware = PredictionAwarePlanner()
     a = aware.act(_with_pred(obs, {0: crossing}))[0]
     assert blind > 0.0
     assert a < 0.0
-    assert aware.last_risks[2.0] == 1.0
-    assert aware.last_first_hit_s[-4.0] > aware.last_first_hit_s[2.0]
-    # The same car predicted to turn away (stays 20 m to the right): no braking, the
+    assert aware.last_risks[2.0] == 1.0 and aware.last_risks[-4.0] == 0.0
+    # The same car predicted to turn away (stays 30 m to the right): no braking, the
     # acceleration rises towards IDM's at the jerk limit.
-    away = np.stack([_line(20.0, -20.0, 10.0, 0.0)] * K)
+    away = np.stack([_line(30.0, -30.0, 10.0, 0.0)] * K)
     fresh = PredictionAwarePlanner()
     step = fresh.params.jerk_up_mps3 * fresh.params.dt_s
     assert fresh.act(_with_pred(obs, {0: away}))[0] == pytest.approx(min(blind, step))
 
 
 def test_prediction_planner_weighs_samples():
-    obs = _obs(agents=[(20.0, -20.0, 0.0, 10.0)])
-    both = np.stack([_line(20.0, -20.0, 0.0, 10.0), _line(20.0, -20.0, 10.0, 0.0)])
+    obs = _obs(agents=[(30.0, -30.0, 0.0, 10.0)])
+    both = np.stack([_line(30.0, -30.0, 0.0, 10.0), _line(30.0, -30.0, 10.0, 0.0)])
     aware = PredictionAwarePlanner()
     unlikely = aware.act(_with_pred(obs, {0: both}, weights={0: [0.05, 0.95]}))[0]
     likely = aware.act(_with_pred(obs, {0: both}, weights={0: [0.5, 0.5]}))[0]
