@@ -14,6 +14,7 @@ Usage:
     python bench/bev_gap.py --lidar data/bevgap_lidar --analytic data/bevgap_analytic \
         [--ckpt checkpoints/drogon-small] [--json bench/results/bev_gap.json] \
         [--max-samples N] [--k 20]
+    python bench/bev_gap.py --render bench/results/bev_gap.json   # the tables again
 """
 
 from __future__ import annotations
@@ -321,14 +322,20 @@ def markdown(res: dict) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--lidar", required=True, type=Path)
-    ap.add_argument("--analytic", required=True, type=Path)
+    ap.add_argument("--lidar", type=Path, help="the LiDAR dataset (generate folder)")
+    ap.add_argument("--analytic", type=Path, help="the same windows, --rasterizer analytic")
+    ap.add_argument("--render", type=Path, default=None, help="print the tables of a JSON")
     ap.add_argument("--ckpt", default="checkpoints/drogon-small")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--max-samples", type=int, default=None)
     ap.add_argument("--k", type=int, default=20)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
+    if args.render is not None:
+        print(markdown(json.loads(args.render.read_text())))
+        return
+    if args.lidar is None or args.analytic is None:
+        ap.error("--lidar and --analytic are required (or --render JSON)")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     res = measure(args)
     print(markdown(res))
