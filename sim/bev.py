@@ -433,14 +433,13 @@ class StaticMapAccumulator:
         p = check_points(points_world, "points_world")
         if len(p) == 0:
             return
-        h, w = self.raster.shape
-        u = (p[:, 0] - np.float32(self.origin_xy_m[0])) * np.float32(1.0 / self.res_m)
-        v = (p[:, 1] - np.float32(self.origin_xy_m[1])) * np.float32(1.0 / self.res_m)
-        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-        idx = v[inside].astype(np.int64) * w + u[inside].astype(np.int64)
-        val = np.clip(p[inside, 3] / np.float32(self.intensity_max), 0.0, 1.0)
-        np.maximum.at(self.raster.reshape(-1), idx, val)
-        self.num_points += int(inside.sum())
+        from sim.lidar_kernels import raster_max
+
+        self.num_points += raster_max(
+            p[:, 0], p[:, 1], p[:, 3],
+            np.float32(self.origin_xy_m[0]), np.float32(self.origin_xy_m[1]),
+            np.float32(1.0 / self.res_m), np.float32(self.intensity_max), self.raster,
+        )  # fmt: skip
 
     def crop(self, local_from_world: np.ndarray) -> np.ndarray:
         """``(1, H, W)`` float32 map in the frame ``local_from_world`` (3x3 or 4x4)."""
@@ -470,7 +469,11 @@ class StaticMapAccumulator:
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=0.0,
         )
-        return warped.reshape(n, k, n, k).max(axis=(1, 3))[None]
+        from sim.lidar_kernels import block_max
+
+        out = np.empty((1, n, n), np.float32)
+        block_max(warped, k, out[0])  # max over each k x k block
+        return out
 
 
 def points_in_boxes(

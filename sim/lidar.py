@@ -41,6 +41,7 @@ real scan would be.
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from dataclasses import dataclass
 
@@ -193,6 +194,19 @@ class Scan:
 
 _LITTLE_ENDIAN = sys.byteorder == "little"
 
+_SCRATCH = threading.local()
+
+
+def _scratch(name: str, shape: tuple[int, ...], dtype) -> np.ndarray:
+    """A work array reused by every scan of this thread (fresh megabyte-sized arrays
+    per scan cost page faults); nothing a scan returns is a view of one."""
+    cache = _SCRATCH.__dict__
+    a = cache.get(name)
+    if a is None or a.shape != shape or a.dtype != dtype:
+        a = cache[name] = np.empty(shape, dtype)
+    return a
+
+
 _NO_HIT_KEY = np.int64(0x7F800000) << 32
 """Packed hit key of "no object": float32 +inf in the distance bits."""
 
@@ -200,10 +214,17 @@ PROFILE: dict[str, float] | None = None
 """Set to a dict to accumulate the CPU seconds spent per scan stage (for ``bench/``)."""
 
 
+def _now() -> float:
+    """CPU seconds, read only while :data:`PROFILE` is set (a clock read per stage of
+    every scan is not free)."""
+    return time.process_time() if PROFILE is not None else 0.0
+
+
 def _tick(name: str, t0: float) -> float:
+    if PROFILE is None:
+        return 0.0
     t1 = time.process_time()
-    if PROFILE is not None:
-        PROFILE[name] = PROFILE.get(name, 0.0) + (t1 - t0)
+    PROFILE[name] = PROFILE.get(name, 0.0) + (t1 - t0)
     return t1
 
 
@@ -254,7 +275,7 @@ def _objects(ls: LidarScene, agents: AgentBoxes, exclude: int | None, sx, sy, sz
         :class:`sim.prisms.ColumnHits`; refl_pair: reflectivity of each pair's object;
         mat, who: material and agent index (-1 static) of each object.
     """
-    t0 = time.process_time()
+    t0 = _now()
     cfg, rays = ls.config, ls.rays
     s = np.array([sx, sy])
     poly, normals, offsets, z0, z1, mat, who = object_prisms(ls, agents, exclude, s)
@@ -282,7 +303,7 @@ def _cast(
 ) -> Scan | np.ndarray:
     from sim.lidar_kernels import first_hits
 
-    t0 = time.process_time()
+    t0 = _now()
     if not isinstance(ls, LidarScene):
         raise TypeError(f"scan needs a LidarScene (LidarScene.build(scene)), got {type(ls)}")
     agents = AgentBoxes.empty() if agents is None else agents
@@ -294,25 +315,25 @@ def _cast(
     cy_, sy_ = np.float32(np.cos(yaw)), np.float32(np.sin(yaw))
     cw = rays.cos_az * cy_ - rays.sin_az * sy_  # world direction of each column
     sw = rays.sin_az * cy_ + rays.cos_az * sy_
-    t_img = np.full((n_beams, n_az), np.inf, np.float32)
+    t_img = _scratch("t", (n_beams, n_az), np.float32)
+    t_img.fill(np.inf)
     t0 = _tick("setup", t0)
-    g = ground_hits(ls, sx, sy, sz, cw, sw)
+    g = ground_hits(ls, sx, sy, sz, cw, sw, into=(t_img, _scratch("code", t_img.shape, np.uint8)))
     b0, code_img = 0, _NO_GROUND
     if g is not None:
-        beams, t_g, code_img = g
-        b0, b1 = beams[0], beams[-1] + 1
-        assert len(beams) == b1 - b0, "downward beams are contiguous (ascending elevation)"
-        t_img[b0:b1] = t_g
+        beams, _, code_img = g  # written into t_img's rows of those beams
+        b0 = beams[0]
     t0 = _tick("ground", t0)
     o = _objects(ls, agents, exclude, sx, sy, sz, yaw, cw, sw)
-    t0 = time.process_time()
+    t0 = _now()
     if o is None:
         t_obj, low = _EMPTY_F32, _EMPTY_U32
         refl_pair = wall_cos = _EMPTY_F32
         obj_pair, mat_o, who_o = _EMPTY_I64, _EMPTY_I64, _EMPTY_I64
     else:
         ray, key, pairs, refl_pair, mat_o, who_o = o
-        keys = np.full(n_beams * n_az, _NO_HIT_KEY, np.int64)
+        keys = _scratch("keys", (n_beams * n_az,), np.int64)
+        keys.fill(_NO_HIT_KEY)
         first_hits(ray, key, keys)
         if _LITTLE_ENDIAN:  # the words of each key, without copies
             t_obj = keys.view(np.float32)[1::2]
@@ -361,9 +382,9 @@ def _returns(ls, rng, t_img, code_img, b0, t_obj, low, refl_pair, wall_cos, obj_
         ],
         np.float32,
     )
-    full = np.empty((4, n), np.float32)
-    mat = np.empty(n, np.int8)
-    who = np.empty(n, np.int32)
+    full = _scratch("points", (4, n), np.float32)
+    mat = _scratch("material", (n,), np.int8)
+    who = _scratch("agent", (n,), np.int32)
     k = returns_to_points(
         t_img, code_img, int(b0), ls.code_reflectivity, ls.code_material,
         t_obj, low, refl_pair, wall_cos, obj_pair, mat_o, who_o,

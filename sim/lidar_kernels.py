@@ -13,7 +13,9 @@ temporaries and the ``ufunc.at`` scatters are gone:
   intensity, dropout and range noise, written as the scan's points (see
   :mod:`sim.lidar`);
 * :func:`project_cells`: the BEV projection's max height, max intensity and
-  point count per cell (see :func:`sim.bev.project_points`).
+  point count per cell (see :func:`sim.bev.project_points`);
+* :func:`raster_max` and :func:`block_max`: the static map's registration and
+  crop (see :class:`sim.bev.StaticMapAccumulator`).
 
 Compiled on first use and cached on disk (``cache=True``). Arrays are float32
 unless named otherwise; images are ``(B, A)`` range images, row-major.
@@ -200,19 +202,13 @@ def returns_to_points(
 
 @numba.njit(cache=True, inline="always")
 def _affine(x, y, z, c):  # pragma: no cover - compiled
-    """``c[0] x + c[1] y + c[2] z + c[3]`` in float32, zero terms skipped (as
-    :func:`sim.bev._affine`)."""
-    out = np.float32(0.0)
-    started = False
-    if c[0] != 0.0:
-        out = x * c[0]
-        started = True
-    if c[1] != 0.0:
-        out = out + y * c[1] if started else y * c[1]
-        started = True
-    if c[2] != 0.0:
-        out = out + z * c[2] if started else z * c[2]
-    return out + c[3]
+    """``c[0] x + c[1] y + c[2] z + c[3]`` in float32, left to right.
+
+    :func:`sim.bev._affine` skips the zero terms; adding ``x * 0 = +-0`` to a finite
+    sum changes at most the sign of a zero, which clipping at 0 and the maxima over
+    zero-initialized cells absorb, so the cells and values are the same.
+    """
+    return ((x * c[0] + y * c[1]) + z * c[2]) + c[3]
 
 
 @numba.njit(cache=True)
@@ -231,14 +227,60 @@ def project_cells(x, y, z, inten, cu, cv, ch, inv_imax, n, out_h, out_i, count):
     hi = np.float32(n + 1.0)
     zero = np.float32(0.0)
     one = np.float32(1.0)
+    stride = np.int32(n + 2)
     for k in range(x.shape[0]):
-        u = min(max(_affine(x[k], y[k], z[k], cu), zero), hi)
-        v = min(max(_affine(x[k], y[k], z[k], cv), zero), hi)
-        idx = np.int32(v) * np.int32(n + 2) + np.int32(u)
-        h = min(max(_affine(x[k], y[k], z[k], ch), zero), one)
+        xk, yk, zk = x[k], y[k], z[k]
+        u = min(max(_affine(xk, yk, zk, cu), zero), hi)
+        v = min(max(_affine(xk, yk, zk, cv), zero), hi)
+        idx = np.int32(v) * stride + np.int32(u)
+        h = min(max(_affine(xk, yk, zk, ch), zero), one)
         it = min(max(inten[k] * inv_imax, zero), one)
-        if h > out_h[idx]:
-            out_h[idx] = h
-        if it > out_i[idx]:
-            out_i[idx] = it
+        out_h[idx] = max(out_h[idx], h)  # branch-free: the maxima change often
+        out_i[idx] = max(out_i[idx], it)
         count[idx] += 1
+
+
+@numba.njit(cache=True)
+def raster_max(x, y, inten, ox, oy, inv_res, imax, raster):  # pragma: no cover - compiled
+    """Max-intensity registration of points into a world raster (``StaticMapAccumulator``).
+
+    Args:
+        x, y, inten: ``(N,)`` float32 world coordinates and intensity.
+        ox, oy: float32 world coordinates of the raster's corner.
+        inv_res: float32 cells per metre.
+        imax: float32 intensity mapped to 1 (divided by, as the array code does).
+        raster: ``(H, W)`` float32, updated in place; row = y cells, column = x cells.
+
+    Returns:
+        The number of points inside the raster.
+    """
+    h, w = raster.shape
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    inside = 0
+    for k in range(x.shape[0]):
+        u = (x[k] - ox) * inv_res
+        v = (y[k] - oy) * inv_res
+        if not (u >= 0 and u < w and v >= 0 and v < h):
+            continue
+        val = min(max(inten[k] / imax, zero), one)
+        r, c = np.int64(v), np.int64(u)
+        if val > raster[r, c]:
+            raster[r, c] = val
+        inside += 1
+    return inside
+
+
+@numba.njit(cache=True)
+def block_max(img, k, out):  # pragma: no cover - compiled
+    """``out[i, j] = max(img[i*k:(i+1)*k, j*k:(j+1)*k])`` (``img`` is ``(n k, n k)``)."""
+    n = out.shape[0]
+    for i in range(n):
+        for j in range(out.shape[1]):
+            m = img[i * k, j * k]
+            for a in range(k):
+                for b in range(k):
+                    v = img[i * k + a, j * k + b]
+                    if v > m:
+                        m = v
+            out[i, j] = m

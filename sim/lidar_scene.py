@@ -357,8 +357,19 @@ class LidarScene:
         )
 
 
-def ground_hits(ls: LidarScene, sx: float, sy: float, sz: float, cw: np.ndarray, sw: np.ndarray):
+def ground_hits(
+    ls: LidarScene,
+    sx: float,
+    sy: float,
+    sz: float,
+    cw: np.ndarray,
+    sw: np.ndarray,
+    into: tuple[np.ndarray, np.ndarray] | None = None,
+):
     """Ground hits of the downward beams: (beam indices, t (G, A), code (G, A)) or None.
+
+    With ``into`` (two ``(B, A)`` range images, float32 and uint8) the hits are
+    written into their rows of the returned beams, and t and code are views of them.
 
     For each surface level (highest first) the ray's crossing of the plane ``z = level``
     is looked up in the code raster; ``RayTable``-style factors (1 = surface there is at
@@ -390,8 +401,13 @@ def ground_hits(ls: LidarScene, sx: float, sy: float, sz: float, cw: np.ndarray,
     dcell = (np.maximum(d, 0.0) / res).astype(np.float32)
     dd = np.where(d > 0, d, np.inf).astype(np.float32)
     factors = np.stack(_level_factors(ls.code_z_m, ls.levels_m, sz))
-    t_best = np.empty((len(beams), len(cw)), np.float32)
-    code_best = np.empty((len(beams), len(cw)), np.uint8)
+    b0, b1 = beams[0], beams[-1] + 1
+    assert len(beams) == b1 - b0, "downward beams are contiguous (ascending elevation)"
+    if into is None:
+        t_best = np.empty((len(beams), len(cw)), np.float32)
+        code_best = np.empty((len(beams), len(cw)), np.uint8)
+    else:
+        t_best, code_best = into[0][b0:b1], into[1][b0:b1]
     ground_image(
         ls.ground_codes.reshape(-1), wg, hg, cx, cy, dcell, dd, active, factors,
         cw, sw, t_best, code_best,
