@@ -252,3 +252,28 @@ def test_ray_backend_matches_local(tmp_path):
     )
     assert ray_run["content_hash"] == local["content_hash"]
     assert ray_run["samples"] == local["samples"] > 0
+
+
+def test_render_ego_equals_window_by_window(tmp_path):
+    from scenarios.files import ScenarioFiles
+    from sim.generate import resolve_scenarios
+    from sim.recorder import record_episode
+    from sim.samples import LidarRenderer
+    from sim.windows import ego_windows
+
+    cfg = fast_config()
+    files: ScenarioFiles = resolve_scenarios("urban-4way-signal", tmp_path / "scen", 0)[0]
+    tracks, _ = record_episode(files, 3, cfg.record)
+    one = LidarRenderer(files, tracks, cfg.lidar, 3, cfg.windows)
+    two = LidarRenderer(files, tracks, cfg.lidar, 3, cfg.windows)
+    compared = 0
+    for ego in np.flatnonzero(tracks.is_ego):
+        windows = ego_windows(tracks, int(ego), cfg.windows)
+        together = one.render_ego(int(ego), windows, cfg.windows)
+        for w, (bev, m, d) in zip(windows, together, strict=True):
+            ref = two.render(w, cfg.windows)
+            # The same scans (seeded per frame) and the same maximum: exactly equal.
+            for got, want in zip((bev, m, d), ref, strict=True):
+                np.testing.assert_array_equal(got, want)
+            compared += 1
+    assert compared >= 2
