@@ -56,7 +56,7 @@ from sim.lidar_scene import (
     LidarScene,
     ground_hits,
 )
-from sim.prisms import beam_hits, column_hits, convex_pieces, edge_planes
+from sim.prisms import column_hits, convex_pieces, edge_planes
 
 __all__ = [
     "DEFAULT_REFLECTIVITY",
@@ -267,14 +267,18 @@ def object_prisms(
     )
 
 
-def _objects(ls: LidarScene, agents: AgentBoxes, exclude: int | None, sx, sy, sz, yaw, cw, sw):
-    """Object hits as packed keys (see :func:`sim.prisms.beam_hits`), or None.
+def _objects(
+    ls: LidarScene, agents: AgentBoxes, exclude: int | None, sx, sy, sz, yaw, cw, sw, keys
+):
+    """Object hits: lowers ``keys`` (``(B * A,)`` int64 packed first-hit keys, see
+    :func:`sim.prisms.beam_hits`) in place; None if no object is hit.
 
     Returns:
-        ray, key: from :func:`sim.prisms.beam_hits`; pairs: the
-        :class:`sim.prisms.ColumnHits`; refl_pair: reflectivity of each pair's object;
-        mat, who: material and agent index (-1 static) of each object.
+        pairs: the :class:`sim.prisms.ColumnHits`; refl_pair: reflectivity of each
+        pair's object; mat, who: material and agent index (-1 static) of each object.
     """
+    from sim.lidar_kernels import beam_first_hits
+
     t0 = _now()
     cfg, rays = ls.config, ls.rays
     s = np.array([sx, sy])
@@ -285,12 +289,16 @@ def _objects(ls: LidarScene, agents: AgentBoxes, exclude: int | None, sx, sy, sz
     t0 = _tick("objects.columns", t0)
     if pairs is None:
         return None
-    hits = beam_hits(pairs, z0, z1, rays.tan_el, rays.first_up_beam, len(rays.az))
+    assert len(pairs.col) < 1 << 23 and len(rays.el) <= 128, "payload bits of the hit keys"
+    keys.fill(_NO_HIT_KEY)
+    n_hits = beam_first_hits(
+        pairs.obj, pairs.col, pairs.t_in, pairs.t_out, z0, z1,
+        rays.tan_el.astype(np.float64), rays.tan_el, rays.first_up_beam, len(rays.az), keys,
+    )  # fmt: skip
     _tick("objects.beams", t0)
-    if hits is None:
+    if n_hits == 0:
         return None
-    ray, key = hits
-    return ray, key, pairs, rays.reflectivity[mat[pairs.obj]], mat, who
+    return pairs, rays.reflectivity[mat[pairs.obj]], mat, who
 
 
 def _cast(
@@ -301,8 +309,6 @@ def _cast(
     exclude: int | None,
     labels: bool,
 ) -> Scan | np.ndarray:
-    from sim.lidar_kernels import first_hits
-
     t0 = _now()
     if not isinstance(ls, LidarScene):
         raise TypeError(f"scan needs a LidarScene (LidarScene.build(scene)), got {type(ls)}")
@@ -324,17 +330,15 @@ def _cast(
         beams, _, code_img = g  # written into t_img's rows of those beams
         b0 = beams[0]
     t0 = _tick("ground", t0)
-    o = _objects(ls, agents, exclude, sx, sy, sz, yaw, cw, sw)
+    keys = _scratch("keys", (n_beams * n_az,), np.int64)
+    o = _objects(ls, agents, exclude, sx, sy, sz, yaw, cw, sw, keys)
     t0 = _now()
     if o is None:
         t_obj, low = _EMPTY_F32, _EMPTY_U32
         refl_pair = wall_cos = _EMPTY_F32
         obj_pair, mat_o, who_o = _EMPTY_I64, _EMPTY_I64, _EMPTY_I64
     else:
-        ray, key, pairs, refl_pair, mat_o, who_o = o
-        keys = _scratch("keys", (n_beams * n_az,), np.int64)
-        keys.fill(_NO_HIT_KEY)
-        first_hits(ray, key, keys)
+        pairs, refl_pair, mat_o, who_o = o
         if _LITTLE_ENDIAN:  # the words of each key, without copies
             t_obj = keys.view(np.float32)[1::2]
             low = keys.view(np.uint32)[0::2]

@@ -7,8 +7,9 @@ temporaries and the ``ufunc.at`` scatters are gone:
 
 * :func:`ground_image`: the downward beams against the ground code raster, level
   by level (see :func:`sim.lidar_scene.ground_hits`);
-* :func:`first_hits`: the first object hit of every ray (the minimum packed key,
-  see :func:`sim.prisms.beam_hits`);
+* :func:`beam_first_hits`: the beams that hit each (piece, column) pair and the
+  first object hit of every ray (the minimum packed key), as
+  :func:`sim.prisms.beam_hits` followed by :func:`first_hits`;
 * :func:`returns_to_points`: ground and object hits merged, then range filter,
   intensity, dropout and range noise, written as the scan's points (see
   :mod:`sim.lidar`);
@@ -67,6 +68,62 @@ def ground_image(
                     t_out[g, a] = t
                     code_out[g, a] = code
         first = False
+
+
+@numba.njit(cache=True, error_model="numpy")  # x / 0 is inf, as in NumPy (beams at 0 deg)
+def beam_first_hits(
+    obj, col, t_in, t_out, z0_rel, z1_rel, tan64, tan32, first_up_beam, n_az, keys
+):  # pragma: no cover - compiled
+    """:func:`sim.prisms.beam_hits` and :func:`first_hits` in one pass, no hit arrays.
+
+    Args:
+        obj, col, t_in, t_out: the (piece, column) pairs of a
+            :class:`sim.prisms.ColumnHits` (int64, int64, float64, float64).
+        z0_rel, z1_rel: ``(O,)`` float64 bottom and top of each piece relative to
+            the sensor.
+        tan64, tan32: ``(B,)`` ascending tangents of the beam elevations, float64 and
+            float32.
+        first_up_beam: index of the first beam with a positive elevation.
+        n_az: columns of the range image.
+        keys: ``(B * A,)`` int64 first-hit keys, lowered in place.
+
+    Returns:
+        The number of (pair, beam) hits.
+    """
+    n_b = tan32.shape[0]
+    one = np.float32(1.0)
+    bits = np.empty(1, np.float32)
+    ibits = bits.view(np.int32)
+    total = 0
+    for pj in range(obj.shape[0]):
+        o = obj[pj]
+        z0c, z1c = z0_rel[o], z1_rel[o]
+        ti, to = t_in[pj], t_out[pj]
+        k_lo = min(z0c / ti, z0c / to)
+        k_hi = max(z1c / ti, z1c / to)
+        bl = np.searchsorted(tan64, k_lo, side="left")
+        bh = np.searchsorted(tan64, k_hi, side="right")
+        if bh <= bl:
+            continue
+        z_down = np.float32(z1c)  # downward rays meet the top first, upward the bottom
+        z_up = np.float32(z0c)
+        tin = np.float32(ti)
+        c = col[pj]
+        for beam in range(bl, min(bh, n_b)):
+            zz = z_up if beam >= first_up_beam else z_down
+            tz = zz * (one / tan32[beam])
+            face = 0
+            tf = tin
+            if tz > tin:  # the first face is the roof (or the bottom), not a wall
+                face = 1
+                tf = tz
+            bits[0] = tf
+            key = (np.int64(ibits[0]) << 32) | np.int64((pj << 8) | (beam << 1) | face)
+            r = beam * n_az + c
+            if key < keys[r]:
+                keys[r] = key
+            total += 1
+    return total
 
 
 @numba.njit(cache=True)

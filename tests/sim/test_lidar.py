@@ -303,3 +303,40 @@ def test_bad_inputs_raise(quiet_cfg):
         LidarScene.build(
             flat_scene([Prism("pole", Material.POLE, rect(0, 0, 1, 1), 2.0, 1.0)]), quiet_cfg
         )
+
+
+def test_compiled_beam_hits_equal_the_array_reference():
+    """sim.lidar_kernels.beam_first_hits = sim.prisms.beam_hits + np.minimum.at, key for key."""
+    from sim.lidar import _NO_HIT_KEY, object_prisms
+    from sim.lidar_kernels import beam_first_hits
+    from sim.prisms import beam_hits, column_hits
+
+    building = Prism("building", Material.BUILDING, rect(10, -5, 20, 5), 0.0, 12.0)
+    pole = Prism("pole", Material.POLE, rect(-6.1, 3.9, -5.9, 4.1), 0.0, 5.0)
+    ls = LidarScene.build(flat_scene([building, pole]), LidarConfig(azimuth_step_deg=0.4))
+    rng = np.random.default_rng(0)
+    n = 12
+    agents = AgentBoxes(
+        np.c_[rng.uniform(-40, 40, (n, 2)), np.zeros(n)],
+        rng.uniform(-np.pi, np.pi, n),
+        np.tile([4.5, 1.9, 1.6], (n, 1)),
+        np.zeros(n, np.int64),
+    )
+    rays = ls.rays
+    for sx, sy, sz, yaw in [(0.0, 0.0, 1.8, 0.3), (5.0, -2.0, 3.5, -2.0)]:
+        s = np.array([sx, sy])
+        cw = rays.cos_az * np.float32(np.cos(yaw)) - rays.sin_az * np.float32(np.sin(yaw))
+        sw = rays.sin_az * np.float32(np.cos(yaw)) + rays.cos_az * np.float32(np.sin(yaw))
+        poly, normals, offsets, z0, z1, _, _ = object_prisms(ls, agents, None, s)
+        z0, z1 = z0 - sz, z1 - sz
+        pairs = column_hits(poly, normals, offsets, s, yaw, cw, sw, 120.0, (z0, z1), rays.el)
+        ray, key = beam_hits(pairs, z0, z1, rays.tan_el, rays.first_up_beam, len(rays.az))
+        want = np.full(len(rays.el) * len(rays.az), _NO_HIT_KEY, np.int64)
+        np.minimum.at(want, ray, key)
+        got = np.full_like(want, _NO_HIT_KEY)
+        total = beam_first_hits(
+            pairs.obj, pairs.col, pairs.t_in, pairs.t_out, z0, z1,
+            rays.tan_el.astype(np.float64), rays.tan_el, rays.first_up_beam, len(rays.az), got,
+        )  # fmt: skip
+        assert total == len(ray) > 1000
+        np.testing.assert_array_equal(got, want)
