@@ -106,7 +106,14 @@ class DrogonConfig:
             also gets a per-cell MLP of the cell's offset from the constant-velocity
             point, so the coarse grid no longer floors the error at a fraction of a
             cell. False: the paper-literal read-out.
-        offset_max_cells: bound of the offset (``offset_max_cells * tanh``), cells.
+        offset_max_cells: bound of the offset (``b * tanh(raw / b)``), cells.
+        anchor_head: per sample, an MLP of the conditioning vector u (z, q, the
+            intention, F) moves an anchor away from the constant-velocity point of
+            each step; a Gaussian bump of learnt weight and width around the anchor
+            is added to the logits (and, with ``offset_head``, a pull of the offsets
+            toward it). It gives z a direct, cheap lever on where each heatmap
+            peaks, which the decoder's seed grid alone did not (the latent collapsed
+            onto the prior: ~0.03 nats per dimension). Needs ``kinematic_context``.
         heatmap_sigma_m: std of the Gaussian target heatmaps, metres.
         num_goals: G: 5 zones (DROGON) or 25 grid cells (DROGON-E).
         use_intention: Stage 2 and intention conditioning (False: w/o Intention,
@@ -214,6 +221,7 @@ class DrogonConfig:
     kinematic_context: bool = True
     offset_head: bool = True
     offset_max_cells: float = 1.5
+    anchor_head: bool = True
     heatmap_sigma_m: float = 2.0
     num_goals: int = 5
     # variant flags
@@ -309,6 +317,8 @@ class DrogonConfig:
             bad = [v for v in getattr(self, name) if not isinstance(v, str) or not v]
             if bad:
                 raise ValueError(f"{name} must hold non-empty names, got {bad}")
+        if self.anchor_head and not self.kinematic_context:
+            raise ValueError("anchor_head needs kinematic_context (it moves the CV point)")
         if self.goal_anchor not in ("scene", "agent"):
             raise ValueError(f"goal_anchor must be 'scene' or 'agent', got {self.goal_anchor!r}")
         if len(self.split_fractions) != 3 or abs(sum(self.split_fractions) - 1.0) > 1e-6:
@@ -419,6 +429,7 @@ LEGACY_DEFAULTS: dict[str, Any] = {
     "kinematic_context": False,
     "conv3d_time_stride": 1,
     "offset_head": False,
+    "anchor_head": False,
 }
 
 # human-readable method names used in the result tables

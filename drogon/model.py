@@ -61,6 +61,9 @@ SPEED_SCALE_MPS = 20.0
 KINEMATIC_SCALE_M = 10.0
 """Offsets from the constant-velocity points are divided by this (and clipped to +-4)."""
 
+ANCHOR_SCALE_MPS = 2.0
+"""The anchor MLP's output times this and the step time is its shift from the CV point (m)."""
+
 # ----------------------------------------------------------------------------- blocks
 
 
@@ -349,6 +352,16 @@ class HeatmapDecoder(nn.Module):
         )
         if cfg.offset_head:
             self.offset_bias = nn.Parameter(torch.zeros(t, 2))
+        if cfg.anchor_head:
+            self.anchor = mlp([u_dim, 64, 2 * t])
+            nn.init.zeros_(self.anchor[-1].weight)  # starts on the constant-velocity point
+            nn.init.zeros_(self.anchor[-1].bias)
+            self.anchor_weight = nn.Parameter(torch.zeros(t))  # softplus -> bump weight
+            self.anchor_log_sigma = nn.Parameter(
+                torch.full((t,), float(torch.log(torch.tensor(2.0))))
+            )
+            if cfg.offset_head:
+                self.anchor_gain = nn.Parameter(torch.ones(t))
         self.levels = [self.s0 * 2**i for i in range(len(chans))]
 
     def scene_skips(self, scene_ctx: torch.Tensor) -> list[torch.Tensor]:
@@ -383,9 +396,10 @@ class HeatmapDecoder(nn.Module):
         constant-velocity point of every step, and the scene skips.
 
         Returns:
-            ``(levels, fine)``: per level ``(A, C_i, r_i, r_i)``, and the
+            ``(levels, fine, cv)``: per level ``(A, C_i, r_i, r_i)``, the
             ``(A, P*T, 2, 2, S/2, S/2)`` phase-layout output term (P = 1 logit, or 3
-            with the offset channels; None without ``kinematic_context``).
+            with the offset channels; None without ``kinematic_context``), and the
+            ``(A, T, 2)`` constant-velocity points of the steps.
         """
         out = []
         half = 0.5 * self.cfg.extent_m
@@ -403,7 +417,8 @@ class HeatmapDecoder(nn.Module):
             a, c = f.shape[:2]
             f = f.reshape(a, c, s // 2, 2, s // 2, 2).permute(0, 1, 3, 5, 2, 4)  # (A,PT,2,2,h,w)
             fine = self._channel_order(f.contiguous())
-        return out, fine
+        cv = last_xy_m[:, None] + vel_mps[:, None] * self.times_s[None, :, None]  # (A, T, 2)
+        return out, fine, cv
 
     def _channel_order(self, f: torch.Tensor) -> torch.Tensor:
         """The grouped ``fine`` MLP emits per step ``[logit, dx, dy]``; reorder to the
@@ -436,7 +451,7 @@ class HeatmapDecoder(nn.Module):
             (``[..., d, i, j, a, b]``, bounded by ``offset_max_cells``), else None;
             both in phase layout.
         """
-        levels, fine = context
+        levels, fine, cv = context
         m = len(u)
         a = m // per_agent
         x = self.seed(u).reshape(m, -1, self.s0, self.s0)  # (M, C0, s0, s0)
@@ -456,12 +471,54 @@ class HeatmapDecoder(nn.Module):
         if fine is not None:
             x = x + fine[:, None] if torch.is_grad_enabled() else x.add_(fine[:, None])
         x = x.reshape(m, c, 2, 2, r, r)  # (M, P*T, 2, 2, S/2, S/2)
+        logits = x[:, :t]
+        pull = None
+        if self.cfg.anchor_head:
+            bump, pull = self._anchor_terms(u, cv, per_agent, r)
+            logits = logits + bump
         if self.per_step == 1:
-            return x, None
+            return logits, None
         raw = x[:, t:].reshape(m, t, 2, 2, 2, r, r)  # (M, T, d, 2, 2, h, w)
         raw = raw + self.offset_bias[None, :, :, None, None, None, None]
-        offsets = self.cfg.offset_max_cells * torch.tanh(raw)
-        return x[:, :t], offsets
+        if pull is not None:
+            raw = raw + pull
+        bound = self.cfg.offset_max_cells
+        offsets = bound * torch.tanh(raw / bound)  # slope 1 at 0: near-linear inside a cell
+        return logits, offsets
+
+    def _anchor_terms(
+        self, u: torch.Tensor, cv: torch.Tensor, per_agent: int, h: int
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The anchor's logit bump ``(M, T, 2, 2, h, h)`` and offset pull
+        ``(M, T, 2, 2, 2, h, h)`` (None without ``offset_head``), in phase layout.
+
+        Cell x depends only on the column and y only on the row, so both are sums of
+        separable terms: nothing of size ``S x S x 2`` is built per sample.
+        """
+        m, t = len(u), self.cfg.delta_out
+        res = self.cfg.out_res_m
+        half = 0.5 * self.cfg.extent_m
+        shift = self.anchor(u).reshape(m, t, 2) * (ANCHOR_SCALE_MPS * self.times_s)[None, :, None]
+        anchor = cv.repeat_interleave(per_agent, dim=0) + shift  # (M, T, 2)
+        idx = torch.arange(h, device=u.device, dtype=u.dtype)
+        ph = torch.arange(2, device=u.device, dtype=u.dtype)
+        fine_idx = 2 * idx[None, :] + ph[:, None]  # (2, h): [phase, coarse] -> fine index
+        xs = (fine_idx + 0.5) * res - half  # column centres, [j, b]
+        ys = half - (fine_idx + 0.5) * res  # row centres, [i, a]
+        dx = anchor[..., 0, None, None] - xs  # (M, T, 2j, w)
+        dy = anchor[..., 1, None, None] - ys  # (M, T, 2i, h)
+        inv = 0.5 * torch.exp(-2.0 * self.anchor_log_sigma)[None, :, None, None]  # 1 / (2 s^2)
+        w = F.softplus(self.anchor_weight)[None, :, None, None]
+        # fine cell (2a + i, 2b + j) at [..., i, j, a, b]
+        scale = (w * inv)[..., None, None]  # (1, T, 1, 1, 1, 1)
+        bump = -scale * (dy.pow(2)[:, :, :, None, :, None] + dx.pow(2)[:, :, None, :, None, :])
+        pull = None
+        if self.cfg.offset_head:
+            g = self.anchor_gain[None, :, None, None] / res
+            px = (g * dx)[:, :, None, :, None, :].expand(m, t, 2, 2, h, h)  # (M, T, i, j, a, b)
+            py = (g * dy)[:, :, :, None, :, None].expand(m, t, 2, 2, h, h)
+            pull = torch.stack([px, py], dim=2)  # (M, T, d, i, j, a, b)
+        return bump, pull
 
 
 def phase_to_grid(phase: torch.Tensor) -> torch.Tensor:

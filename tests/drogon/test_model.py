@@ -24,8 +24,9 @@ PLAIN = {
     "kinematic_context": False,
     "conv3d_time_stride": 1,
     "offset_head": False,
+    "anchor_head": False,
 }  # the paper-literal decoder
-KINEMATIC = {"offset_head": False}  # kinematic context, parabola read-out
+KINEMATIC = {"offset_head": False, "anchor_head": False}  # kinematic context, parabola read-out
 
 
 @pytest.mark.parametrize(
