@@ -437,7 +437,7 @@ def _prepare_out(out: Path, meta: dict, overwrite: bool) -> None:
                 "replace it, or choose another --out"
             )
         shutil.rmtree(out / SHARD_DIR, ignore_errors=True)
-        for name in (DATASET_JSON, INDEX_JSON):
+        for name in (DATASET_JSON, INDEX_JSON, LOG_NAME):
             (out / name).unlink(missing_ok=True)
     try:
         out.mkdir(parents=True, exist_ok=True)
