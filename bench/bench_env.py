@@ -12,7 +12,9 @@ Runs, in one process and one after the other, for ``--repeats`` rounds of about
 * for reference, SUMO stepped through :class:`sim.runner.SumoSimulation` alone (no
   env, no planner): the ceiling any env on this runner can reach;
 * the IDM case and the runner on traci instead of libsumo (what a second env in a
-  process runs on: ``sumo_backend="auto"``).
+  process runs on: ``sumo_backend="auto"``);
+* the IDM case in a gymnasium ``AsyncVectorEnv`` of 1 and of 2 worker processes
+  (planners in the main process; simulated seconds summed over the envs).
 
 Simulated seconds are the episodes' own time (the ego's, from insertion; highway-env:
 ``1 / policy_frequency`` per step); wall time includes resets. Each env is seeded
@@ -39,6 +41,8 @@ import statistics  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 from collections.abc import Callable  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 
 def _rates(sim_s: float, steps: int, wall_s: float, cpu_s: float, episodes: int) -> dict:
@@ -161,6 +165,58 @@ def run_highway(seconds: float, seed: int) -> dict:
     return _rates(sim_s, steps, wall, cpu, episodes)
 
 
+def run_vector(
+    scenario: str, planner: str, workers: int, replan_hz: float, seconds: float, seed: int
+) -> dict:
+    """``workers`` SUMO envs (each with Const-Vel predictions) in a gymnasium
+    ``AsyncVectorEnv``, one process each, driven by one planner per env in this
+    process. Simulated seconds are 0.1 s per env step (autoreset steps excluded);
+    CPU time includes the worker processes."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+    from envs.planners import make_planner
+    from envs.wrappers import PredictionObservation
+
+    def make():
+        return PredictionObservation(
+            gym.make("drogon_sim/Intersection-v0", config={"scenario": scenario}),
+            "const-vel",
+            replan_hz=replan_hz,
+        )
+
+    venv = gym.vector.AsyncVectorEnv([make] * workers)
+    planners = [make_planner(planner) for _ in range(workers)]
+    sim_s = 0.0
+    steps = 0
+    episodes = 0
+    try:
+        obs, _ = venv.reset(seed=[seed + i for i in range(workers)])
+        done = [False] * workers
+        t0 = time.perf_counter()
+        c0 = os.times()
+        while time.perf_counter() - t0 < seconds:
+            acts = []
+            for i, pl in enumerate(planners):
+                if done[i]:
+                    pl.reset()
+                acts.append(pl.act({k: v[i] for k, v in obs.items()}))
+            obs, _, term, trunc, _ = venv.step(np.stack(acts))
+            live = sum(not d for d in done)
+            sim_s += 0.1 * live
+            steps += live
+            done = list(term | trunc)
+            episodes += int(sum(done))
+        wall = time.perf_counter() - t0
+    finally:
+        venv.close()
+    c1 = os.times()
+    cpu = (c1.user + c1.system + c1.children_user + c1.children_system) - (
+        c0.user + c0.system + c0.children_user + c0.children_system
+    )
+    return _rates(sim_s, steps, wall, max(cpu, 1e-9), episodes)
+
+
 HIGHWAY = "highway-env intersection-v0"
 """Name of the baseline case in :func:`default_cases` (ratios are taken against it)."""
 
@@ -188,6 +244,12 @@ def default_cases(
             scenario, "idm", "const-vel", replan_hz, seconds, seed, backend="traci"
         ),
         "sumo runner alone, traci": lambda: run_runner(scenario, seconds, seed, "traci"),
+        "sumo idm + const-vel, AsyncVectorEnv 1 worker": lambda: run_vector(
+            scenario, "idm", 1, replan_hz, seconds, seed
+        ),
+        "sumo idm + const-vel, AsyncVectorEnv 2 workers": lambda: run_vector(
+            scenario, "idm", 2, replan_hz, seconds, seed
+        ),
         HIGHWAY: lambda: run_highway(seconds, seed),
     }
     if drogon:

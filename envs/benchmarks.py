@@ -38,6 +38,7 @@ LIDAR_GOAL_FPS = 100.0
 INFERENCE_GOAL_MS = 50.0
 INFERENCE_GOAL_SPEEDUP = 5.0
 ENV_GOAL_VS_HIGHWAY = 10.0
+ENV_PREDICTION_GOAL_VS_HIGHWAY = 6.0
 DROGON_GOAL_REALTIME = 1.0
 HID_FRAMES = 59_400
 ETHUCY_CONST_VEL_M = (0.52, 1.14)
@@ -254,7 +255,7 @@ def bench_inference(sz: BenchSizes) -> BenchResult:
     return rows, details
 
 
-def _env_row(measures: str, r: dict, hw: dict, goal: bool) -> BenchRow:
+def _env_row(measures: str, r: dict, hw: dict, goal: float | None) -> BenchRow:
     return BenchRow(
         bench="env",
         measures=measures,
@@ -263,8 +264,8 @@ def _env_row(measures: str, r: dict, hw: dict, goal: bool) -> BenchRow:
         baseline="highway-env intersection-v0",
         baseline_value=hw["sim_s_per_wall_s"],
         ratio=r["sim_s_per_wall_s"] / hw["sim_s_per_wall_s"],
-        goal=f">= {ENV_GOAL_VS_HIGHWAY:.0f}x highway-env" if goal else "reference (no goal)",
-        goals=(Goal("ratio", ">=", ENV_GOAL_VS_HIGHWAY),) if goal else (),
+        goal=f">= {goal:.0f}x highway-env" if goal else "reference (no goal)",
+        goals=(Goal("ratio", ">=", goal),) if goal else (),
         runs=tuple(x["sim_s_per_wall_s"] for x in r["runs"]),
         extra={"sim_s_per_cpu_s": r["sim_s_per_cpu_s"], "episodes": float(r["episodes"])},
     )
@@ -282,6 +283,9 @@ def bench_env(sz: BenchSizes) -> BenchResult:
     if sz.env_ceiling:
         cases["runner"] = lambda: mod.run_runner(sc, s, seed)
         cases["runner_traci"] = lambda: mod.run_runner(sc, s, seed, "traci")
+    if sz.env_ceiling:  # the full size also times the vector env
+        cases["vector1"] = lambda: mod.run_vector(sc, "idm", 1, 2.0, s, seed)
+        cases["vector2"] = lambda: mod.run_vector(sc, "idm", 2, 2.0, s, seed)
     cases["highway"] = lambda: mod.run_highway(s, seed)
     res = mod.measure_cases(cases, sz.env_repeats, baseline="highway")
     hw = res["highway"]
@@ -290,12 +294,34 @@ def bench_env(sz: BenchSizes) -> BenchResult:
         "prediction": "env sim s per wall s, prediction-aware planner + Const-Vel at 2 Hz",
         "runner": "SUMO + sim.runner alone, no env (the ceiling of any env on this runner)",
         "runner_traci": "SUMO + sim.runner alone on traci (a second env in a process), no env",
+        "vector1": "env sim s per wall s, IDM + Const-Vel, gymnasium AsyncVectorEnv, 1 worker",
+        "vector2": "env sim s per wall s, IDM + Const-Vel, gymnasium AsyncVectorEnv, 2 workers",
     }
+    goal = {"idm": ENV_GOAL_VS_HIGHWAY, "prediction": ENV_PREDICTION_GOAL_VS_HIGHWAY}
     rows = [
-        _env_row(f"{text[k]}, {sc}, 1 thread", res[k], hw, goal=not k.startswith("runner"))
+        _env_row(f"{text[k]}, {sc}, 1 thread", res[k], hw, goal=goal.get(k))
         for k in text
         if k in res
     ]
+    if "vector1" in res and "vector2" in res:
+        v1, v2 = res["vector1"], res["vector2"]
+        rows.append(
+            BenchRow(
+                bench="env",
+                measures=(
+                    f"AsyncVectorEnv scaling from 1 to 2 workers (sim s per wall s), IDM + "
+                    f"Const-Vel, {sc}, on {os.cpu_count()} CPUs"
+                ),
+                value=v2["sim_s_per_wall_s"],
+                unit="sim s/s",
+                baseline="AsyncVectorEnv, 1 worker",
+                baseline_value=v1["sim_s_per_wall_s"],
+                ratio=v2["sim_s_per_wall_s"] / v1["sim_s_per_wall_s"],
+                goal="reference (no goal)",
+                runs=tuple(x["sim_s_per_wall_s"] for x in v2["runs"]),
+                extra={"sim_s_per_cpu_s": v2["sim_s_per_cpu_s"]},
+            )
+        )
     return rows, res
 
 

@@ -322,7 +322,7 @@ def _disc_hits(
     third = 1.0 / 3.0
     a_disc = np.empty((t_n, 3, 2))
     for i in range(n):
-        lim = (a_r[i] + e_r + margin) ** 2
+        lim = (a_r[i] + e_r + margin[i]) ** 2
         for k in range(k_n):
             # the agent's three discs along its direction of travel at every step
             px, py = pos0[i, 0], pos0[i, 1]
@@ -370,7 +370,7 @@ def disc_hits(
     h0: np.ndarray,
     a_len_m: np.ndarray,
     a_r_m: np.ndarray,
-    margin_m: float,
+    margin_m: np.ndarray,
     soon_steps: int,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Compiled :func:`envs.planners.disc_hits` (same arguments and result).
@@ -390,6 +390,6 @@ def disc_hits(
         np.ascontiguousarray(h0, f).reshape(-1, 2),
         np.ascontiguousarray(a_len_m, f).reshape(-1),
         np.ascontiguousarray(a_r_m, f).reshape(-1),
-        float(margin_m),
+        np.ascontiguousarray(np.broadcast_to(margin_m, np.shape(a_r_m)), f).reshape(-1),
         int(soon_steps),
     )

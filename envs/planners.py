@@ -38,6 +38,8 @@ LANE_HALF_WIDTH_M = 1.8
 """An agent this close to the path ahead (laterally) is in the ego's lane (m)."""
 SAME_DIRECTION_COS = math.cos(math.radians(45.0))
 """Agents heading within 45 deg of the path's direction count as leaders."""
+STANDING_SPEED_MPS = 0.3
+"""Below this the prediction-aware planner counts the ego as standing (m/s)."""
 
 
 # ---------------------------------------------------------------------- path helpers
@@ -190,25 +192,36 @@ class PredictionPlannerParams:
         max_lat_accel_mps2, max_yaw_rate_radps: curve speed: the ego slows so that
             on the path ahead ``v^2 kappa`` and ``v kappa`` stay below these.
         curve_decel_mps2: deceleration assumed to reach a curve's speed.
+        curve_tau_s: time constant of the curve speed controller.
+        stop_tau_s: below ``stop_tau_s * |a|`` m/s comfortable braking eases off
+            (``a >= -v / stop_tau_s``), so stopping ends without a jerk.
         yellow_decel_mps2: on yellow the ego stops only if this deceleration suffices.
         emergency_within_s: emergency braking is tried only if every comfortable
             profile conflicts within this time.
+        creep_after_s, creep_accel_mps2: after standing this long with no safe
+            profile that moves it on, the ego creeps on (targets up to
+            ``creep_accel_mps2``) as long as the bodies would not touch within
+            ``emergency_within_s``.
         dt_s: the decision period (one env step).
     """
 
-    accels_mps2: tuple[float, ...] = (-4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0)
+    accels_mps2: tuple[float, ...] = (-4.0, -3.0, -2.0, -1.0, 0.0, 0.5, 1.0, 2.0)
     emergency_accels_mps2: tuple[float, ...] = (-6.0, -8.0)
-    horizon_steps: int = 30
+    horizon_steps: int = 25
     safety_margin_m: float = 1.0
     max_risk: float = 0.1
     ignore_behind_m: float = 2.0
-    jerk_up_mps3: float = 2.5
+    jerk_up_mps3: float = 3.5
     jerk_down_mps3: float = 3.5
-    max_lat_accel_mps2: float = 2.5
-    max_yaw_rate_radps: float = 0.6
-    curve_decel_mps2: float = 2.0
+    max_lat_accel_mps2: float = 3.0
+    max_yaw_rate_radps: float = 0.75
+    curve_decel_mps2: float = 1.5
+    curve_tau_s: float = 0.4
+    stop_tau_s: float = 0.6
     yellow_decel_mps2: float = 3.0
     emergency_within_s: float = 1.0
+    creep_after_s: float = 3.0
+    creep_accel_mps2: float = 0.5
     dt_s: float = 0.1
 
 
@@ -264,7 +277,7 @@ def disc_hits(
     h0: np.ndarray,
     a_len_m: np.ndarray,
     a_r_m: np.ndarray,
-    margin_m: float,
+    margin_m: np.ndarray | float,
     soon_steps: int,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which candidate profiles conflict with which predicted samples (NumPy
@@ -280,6 +293,7 @@ def disc_hits(
         fut: ``(n, K, T, 2)`` agent centres; pos0: ``(n, 2)`` their centres now.
         h0: ``(n, 2)`` unit headings now (used while an agent barely moves).
         a_len_m, a_r_m: ``(n,)`` agent lengths and disc radii.
+        margin_m: ``(n,)`` (or one) clearance per agent, m.
         soon_steps: steps counted as "soon".
 
     Returns:
@@ -300,7 +314,7 @@ def disc_hits(
         a_disc[None, :, :, :, :, None, :] - e_disc[:, None, None, :, None, :, :]
     )  # (C, n, K, T, 3, 3, 2)
     d2 = np.einsum("...k,...k->...", diff, diff)
-    lim = (a_r_m + e_r_m + margin_m) ** 2  # (n,)
+    lim = (a_r_m + e_r_m + np.broadcast_to(margin_m, np.shape(a_r_m))) ** 2  # (n,)
     hit_t = (d2 < lim[None, :, None, None, None, None]).any(axis=(4, 5))  # (C, n, K, T)
     hit = hit_t.any(axis=3)
     first = np.argmax(hit_t, axis=3)
@@ -313,8 +327,8 @@ def curve_speed_accel(obs: dict, v: float, p: PredictionPlannerParams) -> float:
     The path's curvature ``kappa`` (heading change between neighbouring segments) gives a speed
     ``v_i = min(sqrt(a_lat / kappa), w_max / kappa)`` at each point ``d_i`` ahead;
     the ego may drive ``sqrt(v_i^2 + 2 b d_i)`` now (``b`` = ``curve_decel_mps2``)
-    and is steered towards the lowest such speed with a 1 s time constant:
-    ``min_i (sqrt(v_i^2 + 2 b d_i) - v) / 1 s``; +inf when no bend binds.
+    and is steered towards the lowest such speed with a time constant ``curve_tau_s``:
+    ``min_i (sqrt(v_i^2 + 2 b d_i) - v) / tau``; +inf when no bend binds.
     """
     path = obs["path"].astype(np.float64)
     d = np.diff(path, axis=0)
@@ -329,7 +343,7 @@ def curve_speed_accel(obs: dict, v: float, p: PredictionPlannerParams) -> float:
     v_c = np.minimum(np.sqrt(p.max_lat_accel_mps2 / kappa), p.max_yaw_rate_radps / kappa)
     dist = np.maximum(s_mid[:-1], 0.0)
     v_allow = float(np.min(np.sqrt(v_c**2 + 2.0 * p.curve_decel_mps2 * dist)))
-    return v_allow - v if v_allow < v + 2.0 else math.inf
+    return (v_allow - v) / p.curve_tau_s if v_allow < v + 2.0 else math.inf
 
 
 def acc_accel(v: float, v0: float, gap_m: float | None, v_lead: float, p: IdmParams) -> float:
@@ -376,13 +390,20 @@ class PredictionAwarePlanner(Planner):
     4. **Choice.** The fastest candidate with risk <= ``max_risk``, capped by
        ``a_cap``. If none is safe, the emergency targets are scored too (reached
        at once) if every comfortable profile conflicts within
-       ``emergency_within_s``; the least risky profile is taken, the faster on
-       ties (a profile that cannot avoid a conflict should at least clear it
-       sooner; braking that only postpones it leaves the ego hesitating in the
-       way).
+       ``emergency_within_s``. The least risky profile is taken; on ties, before
+       the junction, the one least likely to make the bodies touch (the risk
+       without the margin: an agent that passes close in front of a waiting ego
+       is no reason to move off), then the faster (a profile that cannot avoid a conflict should at
+       least clear it sooner; braking that only postpones it leaves the ego
+       hesitating in the way). **Creeping:** after ``creep_after_s`` standing
+       with no profile that moves it on safely although nothing (leader, light,
+       stop line) holds it (a standoff: the others wait for the ego, the ego
+       for them), the ego creeps on at up to ``creep_accel_mps2`` as long
+       as the bodies would not touch within ``emergency_within_s``.
     5. **Command.** The chosen target is approached at the jerk limits, except
-       emergency braking and a cap below ``-jerk_down_mps3 * dt`` of the last
-       command, which apply at once.
+       emergency braking and a cap below ``-4 m/s^2`` that falls faster than twice
+       the jerk limit, which apply at once; comfortable braking eases off near
+       standstill (``a >= -v / stop_tau_s``).
     """
 
     name = "prediction"
@@ -395,10 +416,15 @@ class PredictionAwarePlanner(Planner):
         self.idm = IdmPlanner(idm)
         self.last_risks: dict[float, float] = {}
         self.last_soon_risks: dict[float, float] = {}
+        self.last_contact_risks: dict[float, float] = {}
+        self.last_contact_soon_risks: dict[float, float] = {}
         self._a_prev: float | None = None
+        self._stand_s = 0.0
+        self._agent_cache: tuple[dict, tuple] | None = None
 
     def reset(self) -> None:
         self._a_prev = None
+        self._stand_s = 0.0
         self.last_risks = {}
 
     # ------------------------------------------------------------------ pieces
@@ -417,19 +443,60 @@ class PredictionAwarePlanner(Planner):
         gap, v_lead = leader(obs)
         return min(acc_accel(v, v0, gap, v_lead, ip), curve_speed_accel(obs, v, p))
 
-    def profile_risks(self, obs: dict, emergency: bool = False) -> dict[float, float]:
-        """Collision probability of every candidate target acceleration (steps 2-3)."""
+    def _agent_futures(self, obs: dict, t_n: int) -> tuple[np.ndarray, ...]:
+        """The scored agents of ``obs`` (present, not followers) and their futures,
+        computed once per observation.
+
+        Returns:
+            rows ``(n,)``; futures ``(n, K', T, 2)`` (K' = 1 when all K samples are
+            the same; agents without a valid prediction keep their velocity);
+            weights ``(n, K')``; centres now ``(n, 2)``; unit headings now ``(n, 2)``;
+            lengths and disc radii ``(n,)``; the gap between ego and agent discs now
+            ``(n,)`` (m).
+        """
+        if self._agent_cache is not None and self._agent_cache[0] is obs:
+            return self._agent_cache[1]
+        p, ego, ag = self.params, obs["ego"], obs["agents"]
+        present = ag[:, _A["present"]] > 0.5
+        same_dir = ag[:, _A["cos_h"]] > SAME_DIRECTION_COS
+        behind = ag[:, _A["x_m"]] < -p.ignore_behind_m
+        sel = np.flatnonzero(present & ~(same_dir & behind))
+        a = ag[sel].astype(np.float64)
+        pos0 = a[:, [_A["x_m"], _A["y_m"]]]
+        h0 = a[:, [_A["cos_h"], _A["sin_h"]]]
+        times = 0.1 * np.arange(1, t_n + 1)  # (T,)
+        pred = obs["pred_xy"][sel, :, :t_n].astype(np.float64)  # (n, K, T, 2)
+        pvalid = obs["pred_valid"][sel, :t_n] > 0.5  # (n, T)
+        cv = pos0[:, None] + times[None, :, None] * a[:, None, [_A["vx_mps"], _A["vy_mps"]]]
+        fut = np.where(pvalid[:, None, :, None], pred, cv[:, None])  # (n, K, T, 2)
+        w = obs["pred_weights"][sel].astype(np.float64)
+        if fut.shape[1] > 1 and np.all(np.ptp(fut, axis=1) < 1e-6):  # identical: score one
+            fut, w = fut[:, :1], w.sum(axis=1, keepdims=True)
+        a_len = a[:, _A["length_m"]]
+        a_r = np.hypot(a_len / 6.0, a[:, _A["width_m"]] / 2.0)
+        e_len, e_wid = float(ego[_E["length_m"]]), float(ego[_E["width_m"]])
+        e_now = _disc_offsets(np.float64(e_len))[:, None] * np.array([1.0, 0.0])  # (3, 2)
+        a_now = pos0[:, None] + _disc_offsets(a_len)[..., None] * h0[:, None]  # (n, 3, 2)
+        d_now = np.sqrt(((a_now[:, :, None] - e_now[None, None]) ** 2).sum(-1).min(axis=(1, 2)))
+        gap_now = d_now - (a_r + math.hypot(e_len / 6.0, e_wid / 2.0))
+        out = (sel, fut, w, pos0, h0, a_len, a_r, gap_now)
+        self._agent_cache = (obs, out)
+        return out
+
+    def profile_risks(
+        self, obs: dict, emergency: bool = False, contact: bool = False
+    ) -> dict[float, float]:
+        """Collision probability of every candidate target acceleration (steps 2-3);
+        ``emergency``: of the emergency targets; ``contact``: bodies touching (no margin)."""
         p = self.params
         if "pred_xy" not in obs:
             raise KeyError(
                 "the prediction planner needs predictions: wrap the env in PredictionObservation"
             )
-        ego, ag = obs["ego"], obs["agents"]
+        ego = obs["ego"]
         path = obs["path"].astype(np.float64)
         s_path = path_arclength(path)
-        n, k, t_pred, _ = obs["pred_xy"].shape
-        t_n = min(p.horizon_steps, t_pred)
-        times = 0.1 * np.arange(1, t_n + 1)  # (T,)
+        t_n = min(p.horizon_steps, obs["pred_xy"].shape[2])
         accs = np.asarray(p.emergency_accels_mps2 if emergency else p.accels_mps2, np.float64)
         risks = dict.fromkeys((float(a) for a in accs), 0.0)
         soon_risks = dict(risks)
@@ -447,52 +514,44 @@ class PredictionAwarePlanner(Planner):
         e_dir = (e_next - e_xy) / np.maximum(
             np.linalg.norm(e_next - e_xy, axis=-1, keepdims=True), 1e-9
         )
-        # Agents: drop absent ones and followers (behind, same direction).
-        present = ag[:, _A["present"]] > 0.5
-        same_dir = ag[:, _A["cos_h"]] > SAME_DIRECTION_COS
-        behind = ag[:, _A["x_m"]] < -p.ignore_behind_m
-        pos0 = ag[:, [_A["x_m"], _A["y_m"]]].astype(np.float64)
-        pred = obs["pred_xy"][:, :, :t_n].astype(np.float64)  # (N, K, T, 2)
-        pvalid = obs["pred_valid"][:, :t_n] > 0.5  # (N, T)
-        # Agents without a valid prediction keep their current velocity.
-        cv = pos0[:, None] + times[None, :, None] * ag[:, None, [_A["vx_mps"], _A["vy_mps"]]]
-        fut = np.where(pvalid[:, None, :, None], pred, cv[:, None])  # (N, K, T, 2)
-        reach = (
-            0.5 * (e_len + ag[:, _A["length_m"]])
-            + 0.5 * (e_wid + ag[:, _A["width_m"]])
-            + p.safety_margin_m
-        )
-        lo, hi = e_xy.reshape(-1, 2).min(0), e_xy.reshape(-1, 2).max(0)
-        f_lo, f_hi = fut.min(axis=(1, 2)), fut.max(axis=(1, 2))  # (N, 2)
-        near = np.all((f_lo <= hi + reach[:, None]) & (f_hi >= lo - reach[:, None]), axis=1)
-        sel = np.flatnonzero(present & ~(same_dir & behind) & near)
+        sel, fut, w, pos0, h0, a_len, a_r, gap_now = self._agent_futures(obs, t_n)
+        if sel.size:  # agents whose predicted swept box comes near the ego's candidates
+            lo, hi = e_xy.reshape(-1, 2).min(0), e_xy.reshape(-1, 2).max(0)
+            f_lo, f_hi = fut.min(axis=(1, 2)), fut.max(axis=(1, 2))  # (n, 2)
+            reach = (0.5 * (e_len + a_len) + 0.5 * e_wid + a_r + p.safety_margin_m)[:, None]
+            near = np.flatnonzero(np.all((f_lo <= hi + reach) & (f_hi >= lo - reach), axis=1))
+            sel, fut, w, pos0, h0 = sel[near], fut[near], w[near], pos0[near], h0[near]
+            a_len, a_r, gap_now = a_len[near], a_r[near], gap_now[near]
         if sel.size == 0:
-            self.last_risks = {**self.last_risks, **risks}
-            self.last_soon_risks = {**self.last_soon_risks, **soon_risks}
+            if not contact:
+                self.last_risks = {**self.last_risks, **risks}
+                self.last_soon_risks = {**self.last_soon_risks, **soon_risks}
+            else:
+                self.last_contact_soon_risks = {**self.last_contact_soon_risks, **soon_risks}
             return risks
-        fut, w = fut[sel], obs["pred_weights"][sel].astype(np.float64)
-        if k > 1 and np.all(np.ptp(fut, axis=1) < 1e-6):  # identical samples: score one
-            fut, w = fut[:, :1], w.sum(axis=1, keepdims=True)
-        a_r = np.hypot(ag[sel, _A["length_m"]] / 6.0, ag[sel, _A["width_m"]] / 2.0)  # (n,)
+        margin = np.clip(gap_now - 0.1, 0.0, 0.0 if contact else p.safety_margin_m)
         hit, hit_soon = fastgeom.disc_hits(  # (C, n, K) each; = disc_hits, compiled
             e_xy,
             e_dir,
             e_len,
             e_r,
             fut,
-            pos0[sel],
-            ag[sel][:, [_A["cos_h"], _A["sin_h"]]],
-            ag[sel, _A["length_m"]],
+            pos0,
+            h0,
+            a_len,
             a_r,
-            p.safety_margin_m,
+            margin,
             int(round(p.emergency_within_s / 0.1)),
         )
         for h, out in ((hit, risks), (hit_soon, soon_risks)):
             p_agent = np.clip(np.einsum("nk,cnk->cn", w, h.astype(np.float64)), 0.0, 1.0)
             risk = 1.0 - np.prod(1.0 - p_agent, axis=1)  # (C,)
             out.update({float(a): float(r) for a, r in zip(accs, risk, strict=True)})
-        self.last_risks = {**self.last_risks, **risks}
-        self.last_soon_risks = {**self.last_soon_risks, **soon_risks}
+        if not contact:
+            self.last_risks = {**self.last_risks, **risks}
+            self.last_soon_risks = {**self.last_soon_risks, **soon_risks}
+        else:
+            self.last_contact_soon_risks = {**self.last_contact_soon_risks, **soon_risks}
         return risks
 
     def act(self, obs: dict) -> np.ndarray:
@@ -500,21 +559,38 @@ class PredictionAwarePlanner(Planner):
         if self._a_prev is None:
             self._a_prev = float(np.clip(obs["ego"][_E["accel_mps2"]], -p.jerk_down_mps3, 2.0))
         a_cap = self.accel_cap(obs)
-        self.last_risks, self.last_soon_risks = {}, {}
+        self.last_risks, self.last_soon_risks, self.last_contact_soon_risks = {}, {}, {}
         risks = self.profile_risks(obs)
-        worst = lambda x: (risks[x], -x)  # noqa: E731 - the least risky, then the faster
         safe = [a for a, r in risks.items() if r <= p.max_risk]
         hard = False
+        touch: dict[float, float] = {}
+        # the least risky; before the junction, then the least likely to touch; the faster
+        outside = float(obs["ego"][_E["dist_to_entry_m"]]) > 0.0
+        worst = lambda x: (risks[x], touch.get(x, 0.0) if outside else 0.0, -x)  # noqa: E731
         if safe:
             target = min(max(safe), a_cap)
         elif min(self.last_soon_risks.values()) > p.max_risk:  # a conflict within the second
             risks = {**risks, **self.profile_risks(obs, emergency=True)}
+            touch = {
+                **self.profile_risks(obs, contact=True),
+                **self.profile_risks(obs, emergency=True, contact=True),
+            }
             best = min(risks, key=worst)
             hard = best in p.emergency_accels_mps2
             target = min(best, a_cap)
         else:
+            touch = self.profile_risks(obs, contact=True)
             target = min(min(risks, key=worst), a_cap)
+        if self._stand_s >= p.creep_after_s and target <= 0.0 < a_cap:  # a standoff
+            touch = touch or self.profile_risks(obs, contact=True)
+            soon = self.last_contact_soon_risks
+            creep = [a for a in soon if 0.0 < a <= p.creep_accel_mps2 and soon[a] <= p.max_risk]
+            if creep:  # creep on while the bodies would not touch within the second
+                target = min(max(creep), a_cap)
+        self.last_contact_risks = touch
         a_prev = self._a_prev
+        v = float(obs["ego"][_E["speed_mps"]])
+        self._stand_s = self._stand_s + p.dt_s if v < STANDING_SPEED_MPS else 0.0
         if float(obs["ego"][_E["speed_mps"]]) < 0.05 and a_prev < 0.0:  # standing: no ramp back
             a_prev = 0.0
         if hard or (target < a_prev - 2.0 * p.jerk_down_mps3 * p.dt_s and target < -4.0):
@@ -523,6 +599,8 @@ class PredictionAwarePlanner(Planner):
             lo = a_prev - p.jerk_down_mps3 * p.dt_s
             hi = max(a_prev, min(p.accels_mps2)) + p.jerk_up_mps3 * p.dt_s
             a = float(np.clip(target, lo, hi))
+            # ease off the brake while coming to a stop, as drivers do (no jerk at v = 0)
+            a = max(a, -max(float(obs["ego"][_E["speed_mps"]]), 0.1) / p.stop_tau_s)
         self._a_prev = a
         return np.array([a], np.float32)
 

@@ -73,30 +73,31 @@ def test_idm_free_road_leader_and_signal():
 
 
 def test_prediction_planner_brakes_for_predicted_crossing_car_blind_does_not():
-    # A car 30 m ahead and 30 m to the right, driving left at 10 m/s, crosses the ego's
-    # path at x = 30 m in 3 s, when the ego (10 m/s) would be there; comfortable
+    # A car 22 m ahead and 22 m to the right, driving left at 10 m/s, crosses the ego's
+    # path at x = 22 m in 2.2 s, when the ego (10 m/s) would be there; comfortable
     # braking (jerk-limited -4 m/s^2) stops the ego well before.
-    obs = _obs(agents=[(30.0, -30.0, 0.0, 10.0)])
-    crossing = np.stack([_line(30.0, -30.0, 0.0, 10.0)] * K)
+    obs = _obs(agents=[(22.0, -22.0, 0.0, 10.0)])
+    crossing = np.stack([_line(22.0, -22.0, 0.0, 10.0)] * K)
     blind = make_planner("idm").act(obs)[0]
     aware = PredictionAwarePlanner()
     a = aware.act(_with_pred(obs, {0: crossing}))[0]
     assert blind > 0.0
     assert a < 0.0
     assert aware.last_risks[2.0] == 1.0 and aware.last_risks[-4.0] == 0.0
-    # The same car predicted to turn away (stays 30 m to the right): no braking, the
+    # The same car predicted to turn away (stays 22 m to the right): no braking, the
     # acceleration rises towards IDM's at the jerk limit.
-    away = np.stack([_line(30.0, -30.0, 10.0, 0.0)] * K)
+    away = np.stack([_line(22.0, -22.0, 10.0, 0.0)] * K)
     fresh = PredictionAwarePlanner()
     step = fresh.params.jerk_up_mps3 * fresh.params.dt_s
     assert fresh.act(_with_pred(obs, {0: away}))[0] == pytest.approx(min(blind, step))
 
 
 def test_prediction_planner_weighs_samples():
-    obs = _obs(agents=[(30.0, -30.0, 0.0, 10.0)])
-    both = np.stack([_line(30.0, -30.0, 0.0, 10.0), _line(30.0, -30.0, 10.0, 0.0)])
+    obs = _obs(agents=[(22.0, -22.0, 0.0, 10.0)])
+    both = np.stack([_line(22.0, -22.0, 0.0, 10.0), _line(22.0, -22.0, 10.0, 0.0)])
     aware = PredictionAwarePlanner()
     unlikely = aware.act(_with_pred(obs, {0: both}, weights={0: [0.05, 0.95]}))[0]
+    aware = PredictionAwarePlanner()
     likely = aware.act(_with_pred(obs, {0: both}, weights={0: [0.5, 0.5]}))[0]
     assert unlikely > 0.0 and likely < 0.0
     assert aware.last_risks[2.0] == pytest.approx(0.5)
@@ -130,7 +131,9 @@ def test_curve_speed_slows_before_a_bend_only():
     bend = {**straight, "path": np.stack([x, y], 1).astype(np.float32)}
     allowed = math.sqrt(4.47**2 + 2 * p.curve_decel_mps2 * 20.0)
     assert curve_speed_accel(bend, 14.0, p) < 0.0
-    assert curve_speed_accel(bend, 14.0, p) == pytest.approx(allowed - 14.0, abs=0.6)
+    assert curve_speed_accel(bend, 14.0, p) == pytest.approx(
+        (allowed - 14.0) / p.curve_tau_s, abs=1.5
+    )
     assert curve_speed_accel(bend, 3.0, p) == math.inf
 
 
