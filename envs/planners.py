@@ -9,14 +9,16 @@ observation (ego frame), so the same planner runs on SUMO and on highway-env.
   :data:`LANE_HALF_WIDTH_M` of the path ahead and that moves along it; a red (or
   yellow) signal ahead is a standing leader at the stop line. It does not look at
   crossing traffic, so it does not yield.
-* ``prediction`` (:class:`PredictionAwarePlanner`): scores constant-acceleration
-  speed profiles (``-6 .. +2 m/s^2`` by default) over the prediction horizon
-  against the predicted futures: a profile's risk is the probability, under the
-  predictor's sample weights, that some agent comes within the safety margin of
-  the ego; it takes the fastest profile with risk <= ``max_risk`` (capped by
-  IDM's acceleration, so it also follows its leader and the speed limit), else
-  the least risky one. Agents without a valid prediction are assumed to keep
-  their current velocity.
+* ``prediction`` (:class:`PredictionAwarePlanner`): scores jerk-limited speed
+  profiles (targets ``-4 .. +2 m/s^2``) over 2.5 s against every weighted sample
+  the predictor returns: a profile's risk is the probability, under the sample
+  weights, that some agent comes within the safety margin of the ego; it takes
+  the fastest profile with risk <= ``max_risk``, capped by the ACC model (IDM with
+  the constant-acceleration heuristic: it follows its leader and stops at red
+  lights without IDM's over-reaction to cut-ins) and by a curve speed that keeps
+  lateral acceleration and yaw rate comfortable; emergency braking only for
+  conflicts within a second; it creeps out of standoffs. The full algorithm is in
+  the class docstring and ``docs/planners.md``.
 * ``policy`` (:class:`ModelPolicy`): a trained model with ``predict(obs,
   deterministic=True)`` (stable-baselines3), e.g. PPO trained on the env.
 """

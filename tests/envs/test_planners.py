@@ -154,3 +154,33 @@ def test_prediction_planner_brakes_hard_only_for_an_imminent_conflict():
     aware = PredictionAwarePlanner()
     a = aware.act(_with_pred(obs, {0: near}))[0]
     assert a <= min(aware.params.emergency_accels_mps2[0], aware.params.accels_mps2[0])
+
+
+def test_prediction_planner_uses_every_weighted_sample():
+    # K = 20 samples of one crossing car: 7 of them (weight 0.35 in all) cross the
+    # ego's path, the other 13 turn away; the risk of driving on is their weight.
+    k = 20
+    obs = _obs(agents=[(22.0, -22.0, 0.0, 10.0)])
+    futures = np.stack(
+        [
+            _line(22.0, -22.0, 0.0, 10.0) if i < 7 else _line(22.0, -22.0, 10.0, 0.0)
+            for i in range(k)
+        ]
+    )
+    xy = np.zeros((N, k, T, 2), np.float32)
+    xy[0] = futures
+    w = np.full((N, k), 1.0 / k, np.float32)
+    w[0] = np.where(np.arange(k) < 7, 0.05, 0.65 / 13)
+    pred = {
+        **obs,
+        "pred_xy": xy,
+        "pred_valid": np.zeros((N, T), np.float32) + (np.arange(N) == 0)[:, None],
+        "pred_weights": w,
+        "pred_intention": np.full((N, 5), 0.2, np.float32),
+        "pred_age_s": np.zeros(1, np.float32),
+    }
+    aware = PredictionAwarePlanner()
+    a = aware.act(pred)[0]
+    assert aware.last_risks[2.0] == pytest.approx(0.35, abs=1e-6)
+    assert aware.last_risks[-4.0] == 0.0
+    assert a < 0.0  # 0.35 > max_risk: it brakes
