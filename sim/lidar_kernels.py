@@ -70,6 +70,63 @@ def ground_image(
         first = False
 
 
+@numba.njit(cache=True, error_model="numpy")  # x / 0 is inf or nan, as in NumPy
+def column_pairs(
+    obj, a_lo, n_cols, normals, num, cos_world, sin_world, out_obj, out_col, t_in, t_out, wall
+):  # pragma: no cover - compiled
+    """The horizontal ray/footprint test of each piece against its azimuth columns.
+
+    The 2D Cyrus-Beck clip of :func:`sim.prisms.column_hits`, once per (piece,
+    column), in float64 as :func:`sim.prisms.column_pairs_reference` does it.
+
+    Args:
+        obj: ``(K,)`` int64 pieces to test.
+        a_lo, n_cols: ``(O,)`` int64 first column (unwrapped) and column count.
+        normals: ``(O, 4, 2)`` float64 outward edge normals.
+        num: ``(O, 4)`` float64 ``offset - n . sensor`` (inside iff all >= 0).
+        cos_world, sin_world: ``(A,)`` float32 world direction of each column.
+        out_obj, out_col: ``(M,)`` int64 written: piece and column of each hit pair.
+        t_in, t_out, wall: ``(M,)`` float64 written: entry (>= 1e-6) and exit
+            distances and the entry wall's ``|n . u|``.
+
+    Returns:
+        The number of pairs written.
+    """
+    n_az = cos_world.shape[0]
+    den = np.empty(4)
+    m = 0
+    for o in obj:
+        for j in range(n_cols[o]):
+            c = (a_lo[o] + j) % n_az
+            ux = np.float64(cos_world[c])
+            uy = np.float64(sin_world[c])
+            best = -np.inf
+            edge_in = 0
+            tout = np.inf
+            miss = False
+            for e in range(4):
+                d = normals[o, e, 0] * ux + normals[o, e, 1] * uy
+                den[e] = d
+                nm = num[o, e]
+                r = nm / d
+                te = r if d < 0 else -np.inf
+                if e == 0 or te > best:  # the first of the largest, as argmax
+                    best = te
+                    edge_in = e
+                if d > 0 and r < tout:
+                    tout = r
+                if d == 0 and nm < 0:
+                    miss = True
+            if best <= tout and tout > 0 and not miss:
+                out_obj[m] = o
+                out_col[m] = c
+                t_in[m] = max(best, 1e-6)
+                t_out[m] = tout
+                wall[m] = abs(den[edge_in])
+                m += 1
+    return m
+
+
 @numba.njit(cache=True, error_model="numpy")  # x / 0 is inf, as in NumPy (beams at 0 deg)
 def beam_first_hits(
     obj, col, t_in, t_out, z0_rel, z1_rel, tan64, tan32, first_up_beam, n_az, keys

@@ -181,7 +181,37 @@ def column_hits(
     obj = np.flatnonzero(ok)
     if len(obj) == 0:
         return None
-    # (piece, column) pairs: the horizontal Cyrus-Beck test, once per column.
+    # (piece, column) pairs: the horizontal Cyrus-Beck test, once per column, compiled.
+    from sim.lidar_kernels import column_pairs
+
+    m = int(n_cols[obj].sum())
+    out_obj, out_col = np.empty(m, np.int64), np.empty(m, np.int64)
+    t_in, t_out, wall = np.empty(m), np.empty(m), np.empty(m)
+    k = column_pairs(
+        obj, a_lo, n_cols, normals, num, cos_world, sin_world, out_obj, out_col, t_in, t_out, wall
+    )
+    if k == 0:
+        return None
+    return ColumnHits(out_obj[:k], out_col[:k], t_in[:k], t_out[:k], wall[:k])
+
+
+def column_pairs_reference(
+    obj: np.ndarray,
+    a_lo: np.ndarray,
+    n_cols: np.ndarray,
+    normals: np.ndarray,
+    num: np.ndarray,
+    cos_world: np.ndarray,
+    sin_world: np.ndarray,
+) -> ColumnHits | None:
+    """The array code of :func:`sim.lidar_kernels.column_pairs` (its test reference).
+
+    Args:
+        obj: ``(K,)`` pieces to test; a_lo, n_cols: ``(O,)`` first column and column
+            count of each piece; normals, num: ``(O, 4, 2)`` edge normals and ``(O, 4)``
+            ``offset - n . sensor`` (inside iff all >= 0); cos_world, sin_world: ``(A,)``.
+    """
+    n_az = len(cos_world)
     nc = n_cols[obj]
     cstart = np.cumsum(nc) - nc
     cobj = np.repeat(obj, nc)

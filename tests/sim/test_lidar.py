@@ -340,3 +340,38 @@ def test_compiled_beam_hits_equal_the_array_reference():
         )  # fmt: skip
         assert total == len(ray) > 1000
         np.testing.assert_array_equal(got, want)
+
+
+def test_compiled_column_pairs_equal_the_array_reference():
+    """sim.lidar_kernels.column_pairs (inside column_hits) = column_pairs_reference."""
+    from sim.prisms import column_hits, column_pairs_reference, edge_planes
+
+    rng = np.random.default_rng(1)
+    n_az = 900
+    az = -np.pi + 2 * np.pi / n_az * np.arange(n_az)
+    cw, sw = np.cos(az + 0.4).astype(np.float32), np.sin(az + 0.4).astype(np.float32)
+    centres = rng.uniform(-60, 60, (80, 2))
+    pieces = []
+    for c in centres:  # random convex quads and triangles (repeated last vertex)
+        ang = np.sort(rng.uniform(0, 2 * np.pi, 4))
+        p = c + rng.uniform(0.3, 6.0) * np.c_[np.cos(ang), np.sin(ang)]
+        pieces.append(p if rng.random() < 0.7 else p[[0, 1, 2, 2]])
+    poly = np.asarray(pieces)
+    normals, offsets = edge_planes(poly)
+    s = np.array([1.5, -2.0])
+    got = column_hits(poly, normals, offsets, s, 0.4, cw, sw, 120.0)
+    # The reference on the same per-piece set-up (all pieces in range, none holding s).
+    num = offsets - normals @ s
+    rel = poly - s
+    ang = np.arctan2(rel[..., 1], rel[..., 0])
+    ang_c = np.arctan2(rel.mean(1)[:, 1], rel.mean(1)[:, 0])
+    delta = (ang - ang_c[:, None] + np.pi) % (2 * np.pi) - np.pi
+    step = 2 * np.pi / n_az
+    a_lo = np.ceil((ang_c + delta.min(1) - 0.4 + np.pi) / step).astype(np.int64)
+    a_hi = np.floor((ang_c + delta.max(1) - 0.4 + np.pi) / step).astype(np.int64)
+    inside = np.all(num >= -1e-9, axis=1)
+    obj = np.flatnonzero(~inside & (a_hi - a_lo + 1 > 0))
+    want = column_pairs_reference(obj, a_lo, a_hi - a_lo + 1, normals, num, cw, sw)
+    assert len(want.obj) > 500
+    for name in ("obj", "col", "t_in", "t_out", "wall_cos"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
