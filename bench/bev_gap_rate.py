@@ -7,7 +7,9 @@ limit) for ``lidar`` and ``analytic`` frames, one after the other for ``--repeat
 rounds, so load changes on a shared machine hit both alike. Reports simulated seconds
 per wall second and per CPU second of the process (medians); on a busy machine the
 CPU figure is the one to compare (the process is mostly single-threaded, so on an
-idle machine its wall rate is at least its CPU rate).
+idle machine its wall rate is at least its CPU rate). With 2 torch threads on a busy
+machine, set ``OMP_WAIT_POLICY=PASSIVE``: otherwise the idle OpenMP thread spins
+between model calls and both rates collapse (recorded in the JSON).
 
 Usage:
     python bench/bev_gap_rate.py [--seconds 40] [--repeats 3] [--threads 2]
@@ -72,6 +74,7 @@ def main(argv: list[str] | None = None) -> None:
         "seconds": args.seconds,
         "repeats": args.repeats,
         "cpus": os.cpu_count(),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
         "load_avg_1m_end": os.getloadavg()[0],
         "results": res,
     }
