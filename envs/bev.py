@@ -42,8 +42,6 @@ FRAME_SOURCES = ("lidar", "analytic")
 """Known BEV frame sources."""
 DEFAULT_FRAME_SOURCE = "lidar"
 """The frame source DROGON's closed loop uses unless told otherwise."""
-KINDS = FRAME_SOURCES
-"""Former name of :data:`FRAME_SOURCES`."""
 BEV_CHANNELS = 3
 """Channels of a BEV frame: max height, max intensity, density."""
 SCAN_CACHE_FRAMES = 32
