@@ -81,9 +81,16 @@ def const_vel_method(delta: int = 40, dt_s: float = 0.1) -> Method:
 
 
 def checkpoint_methods(
-    path: str | Path, k: int = 20, device: str = "cpu", seed: int = 0, name: str | None = None
+    path: str | Path,
+    k: int = 20,
+    device: str = "cpu",
+    seed: int = 0,
+    name: str | None = None,
+    with_mean: bool = True,
 ) -> list[Method]:
-    """Single-modal, Best-K and Prob-K rows for one checkpoint (one row if deterministic)."""
+    """Single-modal, Best-K and Prob-K rows for one checkpoint (one row if deterministic),
+    and with ``with_mean`` a Mean-K single-modal row: the weighted mean of the Prob-K
+    samples (:func:`mixture_mean`)."""
     pred = DrogonPredictor.from_checkpoint(path, mode="single", device=device, seed=seed)
     cfg = pred.cfg
     title = name or VARIANT_TITLES.get(cfg.variant, cfg.variant)
@@ -92,17 +99,43 @@ def checkpoint_methods(
         labels = grid_labels(cfg) if cfg.goal_grid else zone_labels(cfg.num_goals)
     rows = [Method(title, ["single"], 1, lambda ss: pred.predict_many(ss, 1, "single"), labels)]
     if cfg.generative:
-        for mode, tag in (("best", "Best"), ("prob", "Prob")):
-            rows.append(
-                Method(
-                    f"{title}-{tag}-{k}",
-                    ["multi"],
-                    k,
-                    lambda ss, mode=mode: pred.predict_many(ss, k, mode),
-                    labels,
-                )
+        last: dict[int, list[Prediction]] = {}
+
+        def prob(ss: Sequence[SceneSample]) -> list[Prediction]:
+            last.clear()
+            last[id(ss)] = pred.predict_many(ss, k, "prob")
+            return last[id(ss)]
+
+        def mean(ss: Sequence[SceneSample]) -> list[Prediction]:
+            # the Prob-K samples of the same batch (evaluate runs the rows in order)
+            preds = last.get(id(ss)) or pred.predict_many(ss, k, "prob")
+            return [mixture_mean(p) for p in preds]
+
+        rows.append(
+            Method(
+                f"{title}-Best-{k}",
+                ["multi"],
+                k,
+                lambda ss: pred.predict_many(ss, k, "best"),
+                labels,
             )
+        )
+        rows.append(Method(f"{title}-Prob-{k}", ["multi"], k, prob, labels))
+        if with_mean:
+            rows.append(Method(f"{title}-Mean-{k}", ["single"], 1, mean, labels))
     return rows
+
+
+def mixture_mean(p: Prediction) -> Prediction:
+    """One trajectory per agent: the weighted mean of its K samples.
+
+    The single prediction that minimises the expected squared error under the
+    predicted mixture (the mode, DROGON's single-modal output, does not hedge
+    between intentions).
+    """
+    w = p.weights / np.clip(p.weights.sum(-1, keepdims=True), 1e-12, None)  # (N, K)
+    traj = (p.trajectories_m * w[..., None, None]).sum(1, keepdims=True)  # (N, 1, T, 2)
+    return Prediction(traj.astype(np.float32), np.ones_like(w[:, :1]), p.intention, p.valid, p.dt_s)
 
 
 AGENT_FILTERS = ("in-grid", "all")

@@ -108,3 +108,17 @@ def test_evaluate_json_holds_the_breakdowns(tmp_path, scene_factory):
     assert "| By maneuver, 4.0 s |" in r.output
     res = json.loads(out.read_text())["Const-Vel"]
     assert set(res["by"]["maneuver"]) <= set(MANEUVERS)
+
+
+def test_mixture_mean_is_the_weighted_mean_of_the_samples():
+    from drogon.evaluate import mixture_mean
+    from drogon.predictor import Prediction
+
+    traj = np.zeros((2, 3, 4, 2), np.float32)
+    traj[:, 0] = 1.0
+    traj[:, 2] = 4.0
+    w = np.array([[0.5, 0.25, 0.25], [0.0, 1.0, 0.0]], np.float32)
+    m = mixture_mean(Prediction(traj, w, np.full((2, 5), 0.2), np.ones(2, bool)))
+    assert m.trajectories_m.shape == (2, 1, 4, 2) and m.weights.shape == (2, 1)
+    np.testing.assert_allclose(m.trajectories_m[0], 1.5)
+    np.testing.assert_allclose(m.trajectories_m[1], 0.0)

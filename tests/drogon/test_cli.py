@@ -52,7 +52,7 @@ def test_evaluate_prints_both_tables_and_writes_the_json_layout(tmp_path, npz_da
     assert "| Single-modal | 1.0 s | 2.0 s | 3.0 s | 4.0 s |" in r.output
     assert "| Multi-modal (best of 20) |" in r.output
     res = json.loads(out.read_text())
-    assert set(res) == {"Const-Vel", "DROGON", "DROGON-Best-20", "DROGON-Prob-20"}
+    assert set(res) == {"Const-Vel", "DROGON", "DROGON-Best-20", "DROGON-Prob-20", "DROGON-Mean-20"}
     for name, entry in res.items():
         assert sorted(entry["ade_m"]) == HORIZONS and sorted(entry["fde_m"]) == HORIZONS
         assert all(isinstance(v, float) for v in entry["ade_m"].values()), name
