@@ -171,6 +171,13 @@ def _train_ethucy(path, scene, size, variant, overrides, out, device, progress) 
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--batch-size", default=8, show_default=True)
 @click.option("--max-samples", type=int, default=None, help="Evaluate at most this many scenes.")
+@click.option(
+    "--every",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Evaluate every N-th scene (a subset spread over every intersection).",
+)
 @click.option("--seed", default=0, show_default=True, help="Seed of the z samples.")
 @click.option(
     "--agents",
@@ -207,6 +214,7 @@ def evaluate_cmd(
     device,
     batch_size,
     max_samples,
+    every,
     seed,
     agent_filter,
     threads,
@@ -279,6 +287,8 @@ def evaluate_cmd(
                 "or --split-seed to draw another split"
             )
         samples = SubsetSequence(samples, idx)
+    if every > 1:
+        samples = SubsetSequence(samples, list(range(0, len(samples), every)))
     if max_samples is not None and max_samples < len(samples):
         samples = SubsetSequence(samples, list(range(max_samples)))
     delta = cfgs[0].delta if cfgs else 40
@@ -411,10 +421,11 @@ def _fold_predict(folds, sampling, seed, device, path, k):
 )
 @click.option("--k", "k", default=20, show_default=True, help="Samples of z per agent.")
 @click.option("--max-samples", type=int, default=None, help="Use at most this many scenes.")
+@click.option("--every", type=click.IntRange(min=1), default=1, help="Use every N-th scene.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None)
 @click.option("--png", "png_path", type=click.Path(dir_okay=False), default=None)
 @click.option("--threads", type=int, default=None)
-def latent_cmd(ckpt, data, split, k, max_samples, json_path, png_path, threads) -> None:
+def latent_cmd(ckpt, data, split, k, max_samples, every, json_path, png_path, threads) -> None:
     """Is the CVAE latent used? KL per latent dimension and the spread of K samples.
 
     Example: drogon-sim latent --ckpt checkpoints/drogon-small --data data/test30
@@ -436,6 +447,8 @@ def latent_cmd(ckpt, data, split, k, max_samples, json_path, png_path, threads) 
         if not idx:
             raise click.ClickException(f"the {split} split of {data} is empty; pass --split all")
         samples = SubsetSequence(samples, idx)
+    if every > 1:
+        samples = SubsetSequence(samples, list(range(0, len(samples), every)))
     if max_samples is not None and max_samples < len(samples):
         samples = SubsetSequence(samples, list(range(max_samples)))
     try:
