@@ -122,3 +122,17 @@ def test_mixture_mean_is_the_weighted_mean_of_the_samples():
     assert m.trajectories_m.shape == (2, 1, 4, 2) and m.weights.shape == (2, 1)
     np.testing.assert_allclose(m.trajectories_m[0], 1.5)
     np.testing.assert_allclose(m.trajectories_m[1], 0.0)
+
+
+def test_evaluate_every_takes_a_spread_subset(tmp_path, scene_factory):
+    scenes = [scene_factory(s) for s in range(4)]
+    data = write_npz_dataset(tmp_path / "d", scenes)
+    counts = {}
+    for every in (1, 2):
+        out = tmp_path / f"e{every}.json"
+        args = ["evaluate", "--predictor", "const-vel", "--data", str(data), "--split", "all"]
+        r = CliRunner().invoke(main, [*args, "--every", str(every), "--json", str(out)])
+        assert r.exit_code == 0, r.output
+        counts[every] = json.loads(out.read_text())["Const-Vel"]["num_agents"]["1.0"]
+    sub = evaluate([const_vel_method()], scenes[::2], progress=False)["Const-Vel"]
+    assert counts[2] == sub["num_agents"]["1.0"] < counts[1]
