@@ -198,8 +198,8 @@ def validate(model: Drogon, loader: DataLoader, device: torch.device, max_batche
     model.eval()
     sums: dict[str, float] = {}
     n = 0
-    ade = fde = cv_ade = cv_fde = 0.0
-    agents = 0
+    ade = fde = cv_ade = cv_fde = fde_g = cv_fde_g = 0.0
+    agents = agents_g = 0
     for i, batch in enumerate(loader):
         if i >= max_batches:
             break
@@ -213,6 +213,8 @@ def validate(model: Drogon, loader: DataLoader, device: torch.device, max_batche
         fv = batch.future_valid[pred["scene"], pred["slot"]]
         err = torch.linalg.norm(pred["trajectories_m"][:, 0] - gt, dim=-1)
         ok = fv[:, -1]
+        half = 0.5 * model.cfg.extent_m
+        inside = ((gt.abs() < half).all(-1) | ~fv).all(-1)  # the grid can hold the future
         v = fv.float()
         ade += float(((err * v).sum(-1) / v.sum(-1).clamp_min(1))[ok].sum())
         fde += float(err[ok, -1].sum())
@@ -226,6 +228,10 @@ def validate(model: Drogon, loader: DataLoader, device: torch.device, max_batche
         cv_err = torch.linalg.norm(cv - gt, dim=-1)
         cv_ade += float(((cv_err * v).sum(-1) / v.sum(-1).clamp_min(1))[ok].sum())
         cv_fde += float(cv_err[ok, -1].sum())
+        okg = ok & inside
+        fde_g += float(err[okg, -1].sum())
+        cv_fde_g += float(cv_err[okg, -1].sum())
+        agents_g += int(okg.sum())
     model.train()
     out = {f"val/{k}": v / max(n, 1) for k, v in sums.items()}
     if agents:
@@ -233,6 +239,9 @@ def validate(model: Drogon, loader: DataLoader, device: torch.device, max_batche
         out["val/fde_m_full"] = fde / agents
         out["val/cv_ade_m_full"] = cv_ade / agents
         out["val/cv_fde_m_full"] = cv_fde / agents
+    if agents_g:  # agents whose future stays on the grid, as `evaluate` counts them
+        out["val/fde_m_ingrid"] = fde_g / agents_g
+        out["val/cv_fde_m_ingrid"] = cv_fde_g / agents_g
     return out
 
 
@@ -427,10 +436,15 @@ def train(
         save_model(out / "model.safetensors", model, {**meta, "step": step, **(val or {})})
 
     def track_best(val: dict) -> bool:
-        """Keep ``best/model.safetensors`` at the lowest validation FDE; True to stop early."""
-        fde = val.get("val/fde_m_full")
+        """Keep ``best/model.safetensors`` at the lowest validation FDE (in-grid agents,
+        as ``evaluate`` counts them); True to stop early."""
+        metric = "val/fde_m_ingrid" if "val/fde_m_ingrid" in val else "val/fde_m_full"
+        fde = val.get(metric)
         if fde is None or not info.is_main:
             return False
+        if best.get("metric", "val/fde_m_full") != metric:  # a run that selected by another
+            best.update(fde_m=float("inf"), evals_since=0)
+        best["metric"] = metric
         if fde < best["fde_m"]:
             best.update(fde_m=float(fde), step=step, evals_since=0)
             save_model(out / BEST_DIR / "model.safetensors", model, {**meta, "step": step, **val})

@@ -25,7 +25,7 @@ def test_best_checkpoint_is_the_lowest_validation_fde(tmp_path, tiny, tiny_data)
     assert best == {k: out["best"][k] for k in best}
     _, meta = load_model(tmp_path / "r" / BEST_DIR)
     assert meta["step"] == best["step"] >= 1
-    assert meta["val/fde_m_full"] == pytest.approx(best["fde_m"])
+    assert meta[best["metric"]] == pytest.approx(best["fde_m"])
     assert "val/cv_fde_m_full" in out["validation"]
 
 
