@@ -49,6 +49,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
 PAGES = ("README.md", "docs/*.md")
+HELDOUT_FILE = "heldout_drogon.json"
+"""``drogon-sim evaluate --json`` of the shipped and the earlier checkpoint on data/heldout30."""
 """Markdown files (globs relative to the repository root) that may hold markers."""
 
 MARKER = re.compile(
@@ -206,49 +208,51 @@ def suite_table(rows: list[dict], by_scenario: bool = False) -> str:
 # ----------------------------------------------------------------------------- the tables
 
 
-@renderer("headline", "ablation_small.json", "closed_loop_suite.json", "closed_loop_drogon100.json")
+@renderer("headline", HELDOUT_FILE, "closed_loop_planners.json")
 def headline() -> str:
-    """Open loop (held-out synthetic intersections) beside closed loop, per predictor."""
-    ev = load("ablation_small.json")
-    closed = {
-        r["predictor"]: r
-        for r in suite_rows("closed_loop_suite.json", "closed_loop_drogon100.json")
-    }
+    """Open loop (the held-out test set) beside closed loop (the reference planners), per predictor."""
+    ev = load(HELDOUT_FILE)
+    closed = {r["predictor"]: r for r in suite_rows("closed_loop_planners.json")}
     lines = [
         ("IDM planner, no prediction", None, "none"),
         ("Const-Vel", "Const-Vel", "const-vel"),
-        ("DROGON-Prob-20 (shipped)", "DROGON-Prob-20", "drogon"),
+        ("DROGON, single-modal (shipped)", "DROGON", None),
+        ("DROGON-Prob-20 (shipped)", "DROGON-Prob-20", None),
         ("Oracle (true futures)", None, "oracle"),
     ]
     body = []
     for label, ev_key, pred in lines:
-        r, c = ev.get(ev_key) if ev_key else None, closed[pred]
+        r, c = ev.get(ev_key) if ev_key else None, closed.get(pred) if pred else None
         body.append(
             [
                 label,
                 pair(r["ade_m"]["4.0"], r["fde_m"]["4.0"]) if r else "-",
                 pct(r["intention_accuracy"]) if r else "-",
-                pct(c["collision"]),
-                pct(c["route_completion"]),
-                num(c["score"], 3),
+                pct(c["collision"]) if c else "-",
+                pct(c["route_completion"]) if c else "-",
+                pct(c["comfort"]) if c else "-",
+                num(c["driving_score"], 3) if c and "driving_score" in c else "-",
             ]
         )
     header = ["predictor", "ADE / FDE 4 s (m)", "intention acc.", "collision", "completed"]
-    c = load("closed_loop_suite.json")["config"]
+    header += ["comfortable", "driving score"]
+    c = load("closed_loop_planners.json")["config"]
+    n = next(iter(ev.values()))["num_agents"]["4.0"]
     caption = (
-        f"\n\nOpen loop: best of 20 on the held-out test intersections of "
-        f"`{load('stats_synth48.json')['dataset']}`. Closed loop: the prediction-aware planner "
-        f"(IDM for the first row), {c['episodes']} seeded episodes on each of "
-        f"{', '.join(f'`{x}`' for x in c['scenarios'])}, replanning at {c['replan_hz']:g} Hz "
-        f"with K = {c['num_samples']} samples."
+        f"\n\nOpen loop: {n:,} agents of the held-out test set (24 sampled intersections and the "
+        f"six presets, never trained on); Prob-20 is the best of 20. Closed loop: the "
+        f"prediction-aware planner (IDM for the first row), {c['episodes']} seeded episodes on "
+        f"each of {', '.join(f'`{x}`' for x in c['scenarios'])}, replanning at "
+        f"{c['replan_hz']:g} Hz with K = {c['num_samples']} samples; driving score in the CARLA "
+        "Leaderboard's form. DROGON's closed-loop rows with the current planner and checkpoint "
+        "are not measured yet (the earlier suite is in docs/results.md)."
     )
-    return md_table(header + ["score"], body, "lrrrrr") + caption
+    return md_table(header, body, "lrrrrrr") + caption
 
 
-@renderer("dataset", "stats_synth48.json")
-def dataset() -> str:
-    """``drogon-sim stats --json`` of the training dataset."""
-    s = load("stats_synth48.json")
+def dataset_table(name: str) -> str:
+    """``drogon-sim stats --json`` of one dataset as a two-column table."""
+    s = load(name)
     classes = ", ".join(
         f"{k} {v:,}" for k, v in sorted(s["tracks_per_class"].items(), key=lambda kv: -kv[1])
     )
@@ -274,6 +278,24 @@ def dataset() -> str:
         ),
     ]
     return md_table(["", ""], rows)
+
+
+@renderer("dataset", "stats_synth48.json")
+def dataset() -> str:
+    """``drogon-sim stats --json`` of the earlier (v1) training dataset."""
+    return dataset_table("stats_synth48.json")
+
+
+@renderer("dataset_synth150", "stats_synth150.json")
+def dataset_synth150() -> str:
+    """``drogon-sim stats --json`` of the HID-scale training dataset."""
+    return dataset_table("stats_synth150.json")
+
+
+@renderer("dataset_heldout30", "stats_heldout30.json")
+def dataset_heldout30() -> str:
+    """``drogon-sim stats --json`` of the held-out test set."""
+    return dataset_table("stats_heldout30.json")
 
 
 @renderer("open_loop_single", "ablation_small.json")
@@ -461,6 +483,181 @@ def soak_generate() -> str:
         ),
     ]
     return md_table(["generation soak", ""], rows)
+
+
+# ----------------------------------------------------------------------------- DROGON v2
+
+HELDOUT = HELDOUT_FILE
+"""``drogon-sim evaluate --json`` of the shipped and the earlier checkpoint on data/heldout30."""
+
+
+@renderer("heldout_single", HELDOUT)
+def heldout_single() -> str:
+    """Single-modal table on the held-out test set (24 sampled intersections + 6 presets)."""
+    return eval_table(load(HELDOUT), "single")
+
+
+@renderer("heldout_multi", HELDOUT)
+def heldout_multi() -> str:
+    """Best-of-20 table on the held-out test set."""
+    return eval_table(load(HELDOUT), "multi")
+
+
+def breakdown(kind: str, horizon: str = "4.0", groups: Sequence[str] | None = None) -> str:
+    """ADE / FDE at one horizon per ground-truth group (maneuver, class or zone)."""
+    res = load(HELDOUT)
+    first = next(iter(res.values()))["by"][kind]
+    names = [g for g in (groups or first) if first.get(g, {}).get("num_agents", {}).get(horizon)]
+    header = ["method"] + [f"{g} ({first[g]['num_agents'][horizon]:,})" for g in names]
+    rows = []
+    for label, r in res.items():
+        cells = [label]
+        for g in names:
+            e = r["by"][kind].get(g)
+            ok = e and e["ade_m"][horizon] is not None
+            cells.append(pair(e["ade_m"][horizon], e["fde_m"][horizon]) if ok else "-")
+        rows.append(cells)
+    return md_table(header, rows, "l" + "r" * len(names))
+
+
+@renderer("heldout_maneuver", HELDOUT)
+def heldout_maneuver() -> str:
+    """ADE / FDE at 4 s by ground-truth maneuver (agents per maneuver in brackets)."""
+    return breakdown(
+        "maneuver", groups=("straight", "left", "right", "starting", "stopping", "stationary")
+    )
+
+
+@renderer("heldout_hard", HELDOUT)
+def heldout_hard() -> str:
+    """The hard cases beside the overall figure: turning and starting agents, 4 s."""
+    res = load(HELDOUT)
+    header = ["method", "all agents", "left turn", "right turn", "starting from a stop"]
+    rows = []
+    for label, r in res.items():
+        cells = [label, pair(r["ade_m"]["4.0"], r["fde_m"]["4.0"])]
+        for g in ("left", "right", "starting"):
+            e = r["by"]["maneuver"].get(g)
+            cells.append(pair(e["ade_m"]["4.0"], e["fde_m"]["4.0"]) if e else "-")
+        rows.append(cells)
+    return md_table(header, rows, "lrrrr")
+
+
+@renderer("heldout_class", HELDOUT)
+def heldout_class() -> str:
+    """ADE / FDE at 4 s by agent class."""
+    return breakdown("class")
+
+
+@renderer("heldout_zone", HELDOUT)
+def heldout_zone() -> str:
+    """ADE / FDE at 4 s by intention zone label (ego-relative)."""
+    return breakdown("zone")
+
+
+LATENT = "latent_heldout.json"
+"""``drogon-sim latent --json`` of each checkpoint, merged: {label: report}."""
+
+
+@renderer("latent", LATENT)
+def latent() -> str:
+    """Is the CVAE latent used? KL per dimension and the spread of 20 samples of one intention."""
+    rows = []
+    for label, r in load(LATENT).items():
+        kl = r["kl_per_dim_nats"]
+        rows.append(
+            [
+                label,
+                f"{r['kl_total_nats']:.2f}",
+                f"{min(kl):.2f} / {max(kl):.2f}",
+                f"{r['active_dims']} of {len(kl)}",
+                f"{r['spread_m']['2.0']:.2f} / {r['spread_m']['4.0']:.2f}",
+                f"{r['best_of_k_gain']['4.0']:.3f}",
+            ]
+        )
+    header = [
+        "checkpoint",
+        "KL total (nats)",
+        "KL per dim min / max",
+        "dims > 0.05 nats",
+        "spread 2 s / 4 s (m)",
+        "Best-20 / single FDE 4 s",
+    ]
+    return md_table(header, rows, "lrrrrr")
+
+
+@renderer("train_throughput", "bench_train.json")
+def train_throughput() -> str:
+    """``bench/bench_train.py``: training scenes/s with 1 and 2 torch threads (same run)."""
+    b = load("bench_train.json")
+    rows = [
+        [t, num(r["scenes_per_s"], 2), num(r["agents_per_s"], 1), num(r["step_s"], 3)]
+        for t, r in sorted(b["threads"].items())
+    ]
+    caption = (
+        f"\n\n`{b['config']}`, batches of {b['batch_size']} scenes, median of {b['rounds']} "
+        f"interleaved rounds of {b['steps_per_round']} steps; fastest: {b['fastest_threads']} thread(s)."
+    )
+    return md_table(["threads", "scenes/s", "agents/s", "s/step"], rows, "rrrr") + caption
+
+
+@renderer("inference_decoders", "bench_inference_v2.json", "bench_inference_v1.json")
+def inference_decoders() -> str:
+    """``bench/bench_inference.py`` on the current and the earlier checkpoint, same machine."""
+    rows = []
+    for label, f in (
+        ("current (offset + anchor)", "bench_inference_v2.json"),
+        ("v1 (parabola)", "bench_inference_v1.json"),
+    ):
+        b = load(f)
+        for r in b["rows"]:
+            rows.append(
+                [
+                    label,
+                    str(r["agents"]),
+                    str(b["threads"]),
+                    num(r["shared_ms"], 1),
+                    num(r["shared_min_ms"], 1),
+                    f"{r['speedup']:.1f}x",
+                ]
+            )
+    header = ["checkpoint", "agents", "threads", "median (ms)", "fastest (ms)", "vs per-agent loop"]
+    return md_table(header, rows, "lrrrrr") + f"\n\nK = {b['k']} samples per agent, Prob mode."
+
+
+@renderer("closed_loop_planners", "closed_loop_planners.json")
+def closed_loop_planners() -> str:
+    """The reference planners over the three presets (``closed-loop --json``)."""
+    rows = suite_rows("closed_loop_planners.json")
+    header = ["planner", "predictor", "episodes", "collision", "at-fault", "completed"]
+    header += ["comfortable", "red light", "stop sign", "blocking", "score", "driving score"]
+    body = []
+    for r in rows:
+        body.append(
+            [
+                r["planner"],
+                r["predictor"],
+                f"{r['episodes']:.0f}",
+                pct(r["collision"]),
+                pct(r["at_fault_collision"]),
+                pct(r["route_completion"]),
+                pct(r["comfort"]),
+                num(r.get("red_light"), 3),
+                num(r.get("stop_sign"), 3),
+                num(r.get("junction_blocking"), 3),
+                num(r["score"], 3),
+                num(r.get("driving_score"), 3),
+            ]
+        )
+    return md_table(header, body, "ll" + "r" * 10) + (
+        "\n\nInfractions are counts per episode ([closed_loop_metrics.md](closed_loop_metrics.md))."
+    )
+
+
+@renderer("closed_loop_planners_by_scenario", "closed_loop_planners.json")
+def closed_loop_planners_by_scenario() -> str:
+    """The reference planners per preset."""
+    return suite_table(suite_rows("closed_loop_planners.json", key="by_scenario"), by_scenario=True)
 
 
 # ----------------------------------------------------------------------------- filling pages

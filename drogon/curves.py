@@ -7,8 +7,10 @@ from pathlib import Path
 CURVES: tuple[tuple[str, str], ...] = (
     ("train/total", "training loss"),
     ("val/total", "validation loss"),
-    ("val/fde_m_full", "validation FDE at 4 s, single-modal (m)"),
-    ("val/cv_fde_m_full", "validation FDE at 4 s, Const-Vel (m)"),
+    ("val/fde_m_full", "val. FDE 4 s, all agents, single-modal"),
+    ("val/cv_fde_m_full", "val. FDE 4 s, all agents, Const-Vel"),
+    ("val/fde_m_ingrid", "val. FDE 4 s, in-grid agents, single-modal"),
+    ("val/cv_fde_m_ingrid", "val. FDE 4 s, in-grid agents, Const-Vel"),
 )
 """Scalar tags drawn (when the log has them) and their labels."""
 

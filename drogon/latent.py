@@ -123,9 +123,11 @@ def spread_figure(
     k: int = 20,
     agents: int = 6,
     seed: int = 0,
+    scan: int = 60,
 ) -> Path:
-    """PNG: K samples on the arg-max intention (thin) and z = 0 (thick) of the fastest
-    agents of the first samples, with the observed past and the ground truth."""
+    """PNG: K samples on the arg-max intention (thin) and z = 0 (thick), with the observed
+    past and the ground truth, of the moving agents (of the first ``scan`` samples) whose
+    samples spread the most."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -133,8 +135,8 @@ def spread_figure(
 
     model.eval()
     gen = torch.Generator().manual_seed(seed)
-    picked = []
-    for i in range(len(samples)):
+    found = []  # (spread at the last step, past, truth, samples, z = 0) of moving agents
+    for i in range(min(len(samples), scan)):
         s = samples[i]
         batch = collate_scenes([s], targets_only=True)
         many = model.predict(batch, k=k, mode="best", generator=gen)
@@ -143,13 +145,20 @@ def spread_figure(
         fv = batch.future_valid[many["scene"], many["slot"]]
         past = batch.past_xy_m[many["scene"], many["slot"]]
         moved = torch.linalg.norm(fut[:, -1] - past[:, -1], dim=-1) * fv[:, -1]
-        for a in torch.argsort(moved, descending=True)[:1].tolist():
-            if moved[a] > 5.0:
-                picked.append(
-                    (past[a], fut[a], many["trajectories_m"][a], one["trajectories_m"][a, 0])
+        end = many["trajectories_m"][:, :, -1]  # (A, K, 2)
+        spread = torch.linalg.norm(end - end.mean(1, keepdim=True), dim=-1).mean(1)  # (A,)
+        for a in torch.nonzero(moved > 5.0).flatten().tolist():
+            found.append(
+                (
+                    float(spread[a]),
+                    past[a],
+                    fut[a],
+                    many["trajectories_m"][a],
+                    one["trajectories_m"][a, 0],
                 )
-        if len(picked) >= agents:
-            break
+            )
+    found.sort(key=lambda r: -r[0])  # the agents whose samples spread the most
+    picked = [r[1:] for r in found[:agents]]
     cols = min(3, max(1, len(picked)))
     rows = max(1, (len(picked) + cols - 1) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 4 * rows), squeeze=False)

@@ -45,7 +45,6 @@ from drogon.batching import SceneBatch
 from drogon.config import DrogonConfig
 from drogon.heatmaps import (
     argmax_offset,
-    argmax_offset_phase,
     cell_centres_m,
     downsample_mask,
     offset_loss,
@@ -436,6 +435,7 @@ class HeatmapDecoder(nn.Module):
         u: torch.Tensor,
         context: tuple[list[torch.Tensor], torch.Tensor | None],
         per_agent: int,
+        points_only: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Decode ``M = A * per_agent`` samples at once.
 
@@ -449,7 +449,8 @@ class HeatmapDecoder(nn.Module):
             ``(logits, offsets)``: ``(M, T, 2, 2, S/2, S/2)`` heatmap logits and, with
             ``offset_head``, ``(M, T, 2, 2, 2, S/2, S/2)`` offsets in cells
             (``[..., d, i, j, a, b]``, bounded by ``offset_max_cells``), else None;
-            both in phase layout.
+            both in phase layout. With ``points_only`` (inference, no grad): the
+            ``(M, T, 2)`` read-out points instead (:meth:`_read_points`), and None.
         """
         levels, fine, cv = context
         m = len(u)
@@ -471,6 +472,8 @@ class HeatmapDecoder(nn.Module):
         if fine is not None:
             x = x + fine[:, None] if torch.is_grad_enabled() else x.add_(fine[:, None])
         x = x.reshape(m, c, 2, 2, r, r)  # (M, P*T, 2, 2, S/2, S/2)
+        if points_only:
+            return self._read_points(u, x, cv, per_agent)
         logits = x[:, :t]
         pull = None
         if self.cfg.anchor_head:
@@ -486,6 +489,60 @@ class HeatmapDecoder(nn.Module):
         offsets = bound * torch.tanh(raw / bound)  # slope 1 at 0: near-linear inside a cell
         return logits, offsets
 
+    def _anchor_points(self, u: torch.Tensor, cv: torch.Tensor, per_agent: int) -> torch.Tensor:
+        """``(M, T, 2)`` each sample's anchor: its CV point moved by the anchor MLP."""
+        m, t = len(u), self.cfg.delta_out
+        shift = self.anchor(u).reshape(m, t, 2) * (ANCHOR_SCALE_MPS * self.times_s)[None, :, None]
+        return cv.repeat_interleave(per_agent, dim=0) + shift
+
+    @torch.no_grad()
+    def _read_points(
+        self, u: torch.Tensor, x: torch.Tensor, cv: torch.Tensor, per_agent: int
+    ) -> tuple[torch.Tensor, None]:
+        """The read-out points without the dense offset maps (the same values as
+        ``argmax_offset_phase`` on :meth:`forward`'s outputs, or the parabola read-out).
+
+        The logits get the anchor bump in place, as two separable broadcast adds; the
+        offsets are evaluated only at each heatmap's arg-max cell.
+        """
+        m, t = len(u), self.cfg.delta_out
+        res = self.cfg.out_res_m
+        half = 0.5 * self.cfg.extent_m
+        h = x.shape[-1]
+        logits = x[:, :t]  # (M, T, 2, 2, h, h), a view
+        anchor = None
+        if self.cfg.anchor_head:
+            anchor = self._anchor_points(u, cv, per_agent)  # (M, T, 2)
+            idx = torch.arange(h, device=u.device, dtype=u.dtype)
+            ph = torch.arange(2, device=u.device, dtype=u.dtype)
+            fine_idx = 2 * idx[None, :] + ph[:, None]  # (2, h)
+            xs = (fine_idx + 0.5) * res - half
+            ys = half - (fine_idx + 0.5) * res
+            inv = 0.5 * torch.exp(-2.0 * self.anchor_log_sigma)
+            scale = (F.softplus(self.anchor_weight) * inv)[None, :, None, None]  # (1, T, 1, 1)
+            dy2 = (anchor[..., 1, None, None] - ys).pow_(2).mul_(scale)  # (M, T, 2i, h)
+            dx2 = (anchor[..., 0, None, None] - xs).pow_(2).mul_(scale)  # (M, T, 2j, w)
+            logits.sub_(dy2[:, :, :, None, :, None]).sub_(dx2[:, :, None, :, None, :])
+        if self.per_step == 1:
+            return subcell_argmax_phase(logits, res), None
+        flat = x.view(m, 3 * t, 4 * h * h)  # a view: no copy of the dense maps
+        best = flat[:, :t].max(dim=-1).indices  # (M, T) index into (i, j, a, b)
+        rows_m = torch.arange(m, device=u.device)[:, None]  # (M, 1)
+        ch = t + 2 * torch.arange(t, device=u.device)[None, :]  # (1, T) dx channels
+        raw = torch.stack([flat[rows_m, ch, best], flat[rows_m, ch + 1, best]], dim=-1)
+        raw = raw + self.offset_bias[None]  # (M, T, 2)
+        ph_idx, rem = best // (h * h), best % (h * h)
+        row = (2 * (rem // h) + ph_idx // 2).to(u.dtype)  # (M, T)
+        col = (2 * (rem % h) + ph_idx % 2).to(u.dtype)
+        cx = (col + 0.5) * res - half  # (M, T) the arg-max cells' centres
+        cy = half - (row + 0.5) * res
+        if anchor is not None:
+            g = self.anchor_gain[None, :] / res
+            raw = raw + torch.stack([g * (anchor[..., 0] - cx), g * (anchor[..., 1] - cy)], -1)
+        bound = self.cfg.offset_max_cells
+        off = bound * torch.tanh(raw / bound)  # (M, T, 2) cells
+        return torch.stack([cx + off[..., 0] * res, cy + off[..., 1] * res], dim=-1), None
+
     def _anchor_terms(
         self, u: torch.Tensor, cv: torch.Tensor, per_agent: int, h: int
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -498,8 +555,7 @@ class HeatmapDecoder(nn.Module):
         m, t = len(u), self.cfg.delta_out
         res = self.cfg.out_res_m
         half = 0.5 * self.cfg.extent_m
-        shift = self.anchor(u).reshape(m, t, 2) * (ANCHOR_SCALE_MPS * self.times_s)[None, :, None]
-        anchor = cv.repeat_interleave(per_agent, dim=0) + shift  # (M, T, 2)
+        anchor = self._anchor_points(u, cv, per_agent)  # (M, T, 2)
         idx = torch.arange(h, device=u.device, dtype=u.dtype)
         ph = torch.arange(2, device=u.device, dtype=u.dtype)
         fine_idx = 2 * idx[None, :] + ph[:, None]  # (2, h): [phase, coarse] -> fine index
@@ -758,11 +814,7 @@ class Drogon(nn.Module):
             u = self.conditioning(q[agent_idx], feat[agent_idx], None, None)
         skips = self.decoder.scene_skips(s1.scene_ctx)
         context = self.decoder.agent_context(ag.last_xy_m, ag.vel0_mps, skips, ag.scene)
-        phase, off_phase = self.decoder(u, context, kk)  # (A*kk, T, 2, 2, S/2, S/2)
-        if off_phase is not None:
-            y = argmax_offset_phase(phase, off_phase, cfg.out_res_m)  # (A*kk, T, 2)
-        else:
-            y = subcell_argmax_phase(phase, cfg.out_res_m)  # (A*kk, T, 2)
+        y, _ = self.decoder(u, context, kk, points_only=True)  # (A*kk, T, 2)
         traj = self.trajectories(y, ag.last_xy_m[agent_idx])  # (A*kk, delta, 2)
         traj = traj.reshape(a, kk, cfg.delta, 2)  # (A, kk, delta, 2)
         if kk != k:

@@ -113,3 +113,34 @@ def test_a_fresh_anchor_model_peaks_at_the_constant_velocity_point(scenes):
 def test_anchor_needs_the_kinematic_context():
     with pytest.raises(ValueError, match="anchor_head needs kinematic_context"):
         make_config("small", overrides={"kinematic_context": False})
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"anchor_head": False}, {"offset_head": False}],
+    ids=["offset-anchor", "offset", "anchor-parabola"],
+)
+def test_point_read_out_equals_the_dense_read_out(scenes, options):
+    """predict's read-out (offsets only at the arg-max) = the dense maps' read-out."""
+    from drogon.batching import collate_scenes
+    from drogon.heatmaps import subcell_argmax_phase
+
+    torch.manual_seed(0)
+    model = Drogon(make_config("small", overrides=options)).eval()
+    cfg = model.cfg
+    with torch.no_grad():
+        if cfg.anchor_head:  # a clear maximum: no near-ties for kernels to flip
+            model.decoder.anchor_weight.fill_(3.0)
+            model.decoder.anchor[-1].bias.normal_()
+        u, ctx = _decode(model, collate_scenes(scenes[:2], targets_only=True), k=3)
+        levels, fine, cv = ctx
+        dense = model.decoder(u, (levels, None if fine is None else fine.clone(), cv), 3)
+        phase, off = dense
+        ref = (
+            argmax_offset_phase(phase, off, cfg.out_res_m)
+            if off is not None
+            else subcell_argmax_phase(phase, cfg.out_res_m)
+        )
+        pts, _ = model.decoder(u, ctx, 3, points_only=True)
+    assert pts.shape == ref.shape == (len(u), cfg.delta_out, 2)
+    torch.testing.assert_close(pts, ref, atol=1e-3, rtol=1e-4)
