@@ -16,6 +16,17 @@ from drogon.config import CONFIGS, VARIANTS
 log = logging.getLogger(__name__)
 
 
+def _subset(samples, every: int, max_samples: int | None):
+    """Every ``every``-th sample, then at most ``max_samples`` of them."""
+    from drogon.splits import SubsetSequence
+
+    if every > 1:
+        samples = SubsetSequence(samples, list(range(0, len(samples), every)))
+    if max_samples is not None and max_samples < len(samples):
+        samples = SubsetSequence(samples, list(range(max_samples)))
+    return samples
+
+
 def _threads(n: int | None) -> None:
     if n:
         import torch
@@ -287,10 +298,7 @@ def evaluate_cmd(
                 "or --split-seed to draw another split"
             )
         samples = SubsetSequence(samples, idx)
-    if every > 1:
-        samples = SubsetSequence(samples, list(range(0, len(samples), every)))
-    if max_samples is not None and max_samples < len(samples):
-        samples = SubsetSequence(samples, list(range(max_samples)))
+    samples = _subset(samples, every, max_samples)
     delta = cfgs[0].delta if cfgs else 40
     dt = cfgs[0].dt_s if cfgs else 0.1
     methods = []
@@ -447,10 +455,7 @@ def latent_cmd(ckpt, data, split, k, max_samples, every, json_path, png_path, th
         if not idx:
             raise click.ClickException(f"the {split} split of {data} is empty; pass --split all")
         samples = SubsetSequence(samples, idx)
-    if every > 1:
-        samples = SubsetSequence(samples, list(range(0, len(samples), every)))
-    if max_samples is not None and max_samples < len(samples):
-        samples = SubsetSequence(samples, list(range(max_samples)))
+    samples = _subset(samples, every, max_samples)
     try:
         rep = latent_report(model, samples, k=k)
     except ValueError as exc:

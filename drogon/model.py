@@ -489,6 +489,15 @@ class HeatmapDecoder(nn.Module):
         offsets = bound * torch.tanh(raw / bound)  # slope 1 at 0: near-linear inside a cell
         return logits, offsets
 
+    def _phase_centres(self, h: int, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Output-grid cell centres in phase layout: ``xs (2, h)`` by ``[j, b]`` (column
+        ``2b + j``) and ``ys (2, h)`` by ``[i, a]`` (row ``2a + i``), metres."""
+        res, half = self.cfg.out_res_m, 0.5 * self.cfg.extent_m
+        idx = torch.arange(h, device=like.device, dtype=like.dtype)
+        ph = torch.arange(2, device=like.device, dtype=like.dtype)
+        fine_idx = 2 * idx[None, :] + ph[:, None]  # (2, h): [phase, coarse] -> fine index
+        return (fine_idx + 0.5) * res - half, half - (fine_idx + 0.5) * res
+
     def _anchor_points(self, u: torch.Tensor, cv: torch.Tensor, per_agent: int) -> torch.Tensor:
         """``(M, T, 2)`` each sample's anchor: its CV point moved by the anchor MLP."""
         m, t = len(u), self.cfg.delta_out
@@ -513,11 +522,7 @@ class HeatmapDecoder(nn.Module):
         anchor = None
         if self.cfg.anchor_head:
             anchor = self._anchor_points(u, cv, per_agent)  # (M, T, 2)
-            idx = torch.arange(h, device=u.device, dtype=u.dtype)
-            ph = torch.arange(2, device=u.device, dtype=u.dtype)
-            fine_idx = 2 * idx[None, :] + ph[:, None]  # (2, h)
-            xs = (fine_idx + 0.5) * res - half
-            ys = half - (fine_idx + 0.5) * res
+            xs, ys = self._phase_centres(h, u)
             inv = 0.5 * torch.exp(-2.0 * self.anchor_log_sigma)
             scale = (F.softplus(self.anchor_weight) * inv)[None, :, None, None]  # (1, T, 1, 1)
             dy2 = (anchor[..., 1, None, None] - ys).pow_(2).mul_(scale)  # (M, T, 2i, h)
@@ -554,13 +559,8 @@ class HeatmapDecoder(nn.Module):
         """
         m, t = len(u), self.cfg.delta_out
         res = self.cfg.out_res_m
-        half = 0.5 * self.cfg.extent_m
         anchor = self._anchor_points(u, cv, per_agent)  # (M, T, 2)
-        idx = torch.arange(h, device=u.device, dtype=u.dtype)
-        ph = torch.arange(2, device=u.device, dtype=u.dtype)
-        fine_idx = 2 * idx[None, :] + ph[:, None]  # (2, h): [phase, coarse] -> fine index
-        xs = (fine_idx + 0.5) * res - half  # column centres, [j, b]
-        ys = half - (fine_idx + 0.5) * res  # row centres, [i, a]
+        xs, ys = self._phase_centres(h, u)
         dx = anchor[..., 0, None, None] - xs  # (M, T, 2j, w)
         dy = anchor[..., 1, None, None] - ys  # (M, T, 2i, h)
         inv = 0.5 * torch.exp(-2.0 * self.anchor_log_sigma)[None, :, None, None]  # 1 / (2 s^2)

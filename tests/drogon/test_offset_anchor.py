@@ -15,10 +15,6 @@ from drogon.heatmaps import (
 from drogon.model import Drogon, phase_to_grid
 
 
-def _grid_of_phase(off_phase: torch.Tensor) -> torch.Tensor:
-    return phase_to_grid(off_phase)
-
-
 def test_argmax_offset_reads_the_offset_of_the_arg_max_cell():
     s, res = 8, 2.0
     logits = torch.full((1, s, s), -5.0)
@@ -33,7 +29,7 @@ def test_phase_read_out_equals_the_grid_read_out():
     torch.manual_seed(0)
     phase = torch.randn(3, 4, 2, 2, 5, 5)
     off = torch.randn(3, 4, 2, 2, 2, 5, 5)
-    grid = argmax_offset(phase_to_grid(phase), _grid_of_phase(off), 1.5)
+    grid = argmax_offset(phase_to_grid(phase), phase_to_grid(off), 1.5)
     torch.testing.assert_close(argmax_offset_phase(phase, off, 1.5), grid)
 
 
