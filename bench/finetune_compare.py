@@ -50,6 +50,12 @@ SHIPPED = ["--set", "kinematic_context=true", "--set", "conv3d_time_stride=2"]
 log = logging.getLogger("finetune_compare")
 
 
+def _repo_relative(spec: str | None) -> str | None:
+    """``kind:/abs/repo/path`` -> ``kind:path``: results JSON must not depend on where the repo lies."""
+    if spec is None:
+        return None
+    return str(spec).replace(str(ROOT) + "/", "")
+
 def run(cmd: list[str], logfile: Path, time_limit_s: float | None = None) -> None:
     """Run a command with its output in ``logfile``; raise on failure.
 
@@ -208,7 +214,7 @@ def stage_table(args: argparse.Namespace) -> None:
             "init_from": m.get("init_from"),
             "frozen": m.get("frozen", []),
             "train_samples": m.get("num_train_samples"),
-            "data": m.get("data"),
+            "data": _repo_relative(m.get("data")),
             "lr": cfg.lr,
             "exclude_controls": list(cfg.exclude_controls),
         }
@@ -247,7 +253,7 @@ def markdown(out: dict, k: int) -> str:
     for label, m in out["runs"].items():
         start = "random" if not m["init_from"] else Path(m["init_from"]).name
         frozen = ", ".join(m["frozen"]) or "-"
-        data = str(m["data"]).replace(str(ROOT) + "/", "")
+        data = str(m["data"])
         if m["exclude_controls"]:
             data += " minus " + ", ".join(m["exclude_controls"])
         row = [label, data, start, frozen, m["step"], m["train_samples"], m["lr"]]
