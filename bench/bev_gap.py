@@ -36,6 +36,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from scenarios.atomic import atomic_write_text  # noqa: E402
+
 log = logging.getLogger("bev_gap")
 
 SOURCES = ("dataset-lidar", "dataset-analytic", "closed-loop-lidar", "closed-loop-analytic")
@@ -341,9 +343,7 @@ def main(argv: list[str] | None = None) -> None:
     print(markdown(res))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.json.with_name(args.json.name + ".tmp")
-        tmp.write_text(json.dumps(res, indent=1, sort_keys=True))
-        os.replace(tmp, args.json)
+        atomic_write_text(args.json, json.dumps(res, indent=1, sort_keys=True))
         print(f"wrote {args.json}")
 
 

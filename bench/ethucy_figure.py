@@ -22,6 +22,7 @@ import numpy as np
 
 from drogon.data.ethucy import ETHUCY_SCENES, load_ethucy
 from drogon.data.protocol import BEST_OF_K, fold_checkpoints, min_ade_fde
+from scenarios.atomic import atomic_path
 
 log = logging.getLogger(__name__)
 
@@ -90,10 +91,11 @@ def render(data: Path, ckpts: list[str], out: Path, k: int = BEST_OF_K, seed: in
     )
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(out)
+    try:
+        with atomic_path(out) as tmp:  # the temporary name ends in .tmp: name the format
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        plt.close(fig)
     return out
 
 

@@ -16,7 +16,6 @@ the previous complete checkpoint.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +24,7 @@ from safetensors.torch import load_file, safe_open, save_file
 
 from drogon.config import DrogonConfig
 from drogon.model import Drogon
+from scenarios.atomic import atomic_path
 
 FORMAT = "drogon-sim/model/1"
 MODEL_FILE = "model.safetensors"
@@ -58,9 +58,8 @@ def save_model(path: str | Path, model: Drogon, meta: dict[str, Any] | None = No
         "drogon_config": model.cfg.to_json(),
         "meta": json.dumps(meta or {}, sort_keys=True),
     }
-    tmp = path.with_name(path.name + ".tmp")
-    save_file(state, str(tmp), metadata=metadata)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        save_file(state, str(tmp), metadata=metadata)
     return path
 
 
@@ -129,11 +128,9 @@ def load_model(
 
 
 def save_state(path: str | Path, state: dict[str, Any]) -> None:
-    """``torch.save`` to a temp file, then rename."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    """``torch.save`` ``state`` to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
 
 
 def load_state(path: str | Path) -> dict[str, Any]:

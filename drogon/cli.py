@@ -12,6 +12,7 @@ from pathlib import Path
 import click
 
 from drogon.config import CONFIGS, VARIANTS
+from scenarios.atomic import atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -322,9 +323,7 @@ def evaluate_cmd(
     if json_path:
         p = Path(json_path)
         p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(p.name + ".tmp")
-        tmp.write_text(json.dumps(results, indent=1, sort_keys=True))
-        os.replace(tmp, p)
+        atomic_write_text(p, json.dumps(results, indent=1, sort_keys=True))
         click.echo(f"wrote {p}")
 
 
@@ -392,9 +391,7 @@ def _evaluate_ethucy(
         }
         p = Path(json_path)
         p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(p.name + ".tmp")
-        tmp.write_text(json.dumps(result, indent=1))
-        os.replace(tmp, p)
+        atomic_write_text(p, json.dumps(result, indent=1))
         click.echo(f"wrote {p}")
 
 

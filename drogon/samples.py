@@ -17,13 +17,13 @@ by-intersection split reads scenario names without loading rasters.
 from __future__ import annotations
 
 import json
-import os
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from scenarios.atomic import atomic_open, atomic_write_text
 from sim.sample import ARRAY_FIELDS, SceneSample
 
 
@@ -33,11 +33,9 @@ class SampleFileError(ValueError):
 
 def save_sample_npz(path: str | Path, sample: SceneSample) -> None:
     """Write one sample to ``path`` (``.npz``, compressed) atomically."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp.npz")
     arrays = {name: np.asarray(getattr(sample, name)) for name in ARRAY_FIELDS}
-    np.savez_compressed(tmp, meta=np.array(json.dumps(sample.meta)), **arrays)
-    os.replace(tmp, path)
+    with atomic_open(path, "wb", fsync=False) as f:  # a file object: no ".npz" appended
+        np.savez_compressed(f, meta=np.array(json.dumps(sample.meta)), **arrays)
 
 
 def read_sample_npz(path: str | Path) -> SceneSample:
@@ -110,9 +108,7 @@ def write_npz_dataset(root: str | Path, samples: Sequence[SceneSample]) -> Path:
         name = f"sample_{i:06d}.npz"
         save_sample_npz(root / name, s)
         index[name] = str(s.meta.get("scenario", ""))
-    tmp = root / "scenarios.json.tmp"
-    tmp.write_text(json.dumps(index, indent=0, sort_keys=True))
-    os.replace(tmp, root / "scenarios.json")
+    atomic_write_text(root / "scenarios.json", json.dumps(index, indent=0, sort_keys=True))
     return root
 
 

@@ -12,7 +12,6 @@ import dataclasses
 import json
 import logging
 import math
-import os
 import tempfile
 import time
 from collections.abc import Callable
@@ -22,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from envs import metrics as M
-from scenarios.atomic import atomic_write_text
+from scenarios.atomic import atomic_path, atomic_write_text
 from sim.parallel import folder_bytes, keyed_seed, run_ray, unpack_folder
 
 log = logging.getLogger(__name__)
@@ -378,9 +377,8 @@ def write_video(frames: list[np.ndarray], out_dir: Path, stem: str) -> Path:
         path, kw = out_dir / f"{stem}.mp4", {"fps": 10}
     except ImportError:
         path, kw = out_dir / f"{stem}.gif", {"duration": 0.1, "loop": 0}
-    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
-    imageio.mimsave(tmp, frames, **kw)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:  # the temporary name ends in .tmp: name the format
+        imageio.mimsave(tmp, frames, format=path.suffix, **kw)
     return path
 
 

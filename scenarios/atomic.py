@@ -8,6 +8,15 @@ and the old file is left as it was. A process killed half-way can leave a
 temporary file behind, named ``<name>.<random>.tmp`` beside the destination;
 :data:`TMP_SUFFIX` lets a resuming writer find and remove such leftovers.
 
+Three ways in, for three kinds of writer: :func:`atomic_write_text` /
+:func:`atomic_write_bytes` for data already in memory, :func:`atomic_open` for
+writers that take a file object (``json.dump``, ``np.savez``), and
+:func:`atomic_path` for writers that want a file name (HDF5, ``torch.save``,
+safetensors, images; give those a format explicitly, since the temporary name
+ends in ``.tmp``). :func:`leftover_tmp_files` lists what a killed writer left.
+Whole folders are replaced the same way by ``scenarios.build.prepare_out_dir`` and
+``commit_out_dir``.
+
 This module lives in the lowest layer (``scenarios``), so ``sim``, ``drogon`` and
 ``envs`` can all use it without importing each other.
 """
@@ -15,10 +24,12 @@ This module lives in the lowest layer (``scenarios``), so ``sim``, ``drogon`` an
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import IO, Any
 
 TMP_SUFFIX = ".tmp"
 """Suffix of the temporary files (``<name>.<random>.tmp``)."""
@@ -68,6 +79,33 @@ def atomic_path(path: str | Path, fsync: bool = True) -> Iterator[Path]:
         raise
 
 
+@contextlib.contextmanager
+def atomic_open(
+    path: str | Path, mode: str = "wb", fsync: bool = True, encoding: str | None = None
+) -> Iterator[IO[Any]]:
+    """A file object to write ``path`` through (see :func:`atomic_path`); it is closed
+    before the rename. ``mode`` is ``"wb"`` or ``"w"`` (text, UTF-8 unless ``encoding``).
+
+    Example:
+        >>> with atomic_open(out / "result.json", "w") as f:  # doctest: +SKIP
+        ...     json.dump(result, f)
+    """
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_open writes a whole new file: mode 'w' or 'wb', not {mode!r}")
+    if mode == "w" and encoding is None:
+        encoding = "utf-8"
+    with atomic_path(path, fsync=fsync) as tmp, open(tmp, mode, encoding=encoding) as f:
+        yield f
+
+
+def leftover_tmp_files(path: str | Path) -> list[Path]:
+    """The temporary files that writers of ``path`` killed half-way left beside it
+    (``<name>.<random>.tmp``), sorted; never ``path`` itself."""
+    path = Path(path)
+    pattern = glob.escape(path.name) + ".*" + TMP_SUFFIX
+    return sorted(p for p in path.parent.glob(pattern) if p.is_file())
+
+
 def atomic_write_bytes(path: str | Path, data: bytes, fsync: bool = True) -> None:
     """Write ``data`` to ``path`` atomically (see :func:`atomic_path`)."""
     with atomic_path(path, fsync=fsync) as tmp:
@@ -79,4 +117,11 @@ def atomic_write_text(path: str | Path, text: str, fsync: bool = True) -> None:
     atomic_write_bytes(path, text.encode("utf-8"), fsync=fsync)
 
 
-__all__ = ["TMP_SUFFIX", "atomic_path", "atomic_write_bytes", "atomic_write_text"]
+__all__ = [
+    "TMP_SUFFIX",
+    "atomic_open",
+    "atomic_path",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "leftover_tmp_files",
+]

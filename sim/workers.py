@@ -27,6 +27,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
+from scenarios.atomic import leftover_tmp_files
 from sim.dataset import DatasetError, shard_name
 
 log = logging.getLogger(__name__)
@@ -65,6 +66,11 @@ def _reason(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text[0] if text else '(no message)'}"
 
 
+def _partial_files(shard: Path) -> list[Path]:
+    """The temporary files a killed writer of ``shard`` and its sidecar left behind."""
+    return [*leftover_tmp_files(shard), *leftover_tmp_files(shard.with_suffix(".json"))]
+
+
 def episode_failed(t: Any, exc: BaseException, failures: list, out: Path, shard_dir: Path) -> None:
     """Record a failed episode (or stop the run at once when the disk is full).
 
@@ -79,7 +85,7 @@ def episode_failed(t: Any, exc: BaseException, failures: list, out: Path, shard_
         DiskFullError: ``exc`` is ENOSPC/EDQUOT.
     """
     path = shard_dir / (shard_name(t.episode) + ".h5")
-    for leftover in (path.with_name(path.name + ".tmp"), path.with_suffix(PID_SUFFIX)):
+    for leftover in (*_partial_files(path), path.with_suffix(PID_SUFFIX)):
         leftover.unlink(missing_ok=True)
     if is_disk_full(exc):
         kept = len(list(shard_dir.glob("ep_*.json")))
@@ -168,7 +174,7 @@ def run_pool(
             pid = int(claim.read_text() or 0) if claim.is_file() else 0
             if pid and not _pid_alive(pid):
                 running.append((t, pid))
-            for leftover in (claim, claim.with_suffix(".h5.tmp")):
+            for leftover in (claim, *_partial_files(claim.with_suffix(".h5"))):
                 leftover.unlink(missing_ok=True)
         if width == 1 and running:
             t, pid = running[0]

@@ -24,14 +24,13 @@ export leaves complete files only. ``layout="subfolder"`` puts each kind in
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from drogon.data.h3d import FrameLabels
+from scenarios.atomic import atomic_write_text
 from scenarios.zones import Zones
 from sim.conventions import AgentClass, invert_se2, se2, transform_points, wrap_angle
 from sim.ply import write_ply
@@ -59,15 +58,8 @@ _SUB = {"pointcloud": "pointcloud", "labels": "labels", "odom": "odom", "gps": "
 
 
 def _atomic_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """One exported text file, atomically; not fsynced (per-frame files, rebuilt by a rerun)."""
+    atomic_write_text(path, text, fsync=False)
 
 
 def format_labels(labels: FrameLabels) -> str:

@@ -20,6 +20,7 @@ import pytest
 import torch
 from click.testing import CliRunner
 
+from scenarios.atomic import leftover_tmp_files
 from sim.dataset import (
     INDEX_JSON,
     SHARD_DIR,
@@ -39,8 +40,10 @@ def shard(root: Path, e: int, suffix: str = ".h5") -> Path:
 
 
 def leftovers(root: Path, e: int) -> list[str]:
-    names = (".h5", ".h5.tmp", ".json", ".json.tmp", ".pid")
-    return [shard(root, e, s).name for s in names if shard(root, e, s).exists()]
+    names = (".h5", ".json", ".pid")
+    kept = [shard(root, e, s).name for s in names if shard(root, e, s).exists()]
+    partial = [*leftover_tmp_files(shard(root, e)), *leftover_tmp_files(shard(root, e, ".json"))]
+    return kept + [p.name for p in partial]
 
 
 # ---------------------------------------------------------------------- SUMO fails mid-episode
@@ -190,7 +193,7 @@ def test_disk_full_while_writing_a_shard_leaves_no_partial_file(
     with pytest.raises(OSError):
         atomic_write_text(side, "{}")
     assert side.read_bytes() == before["ep_000000.json"]
-    assert not side.with_name(side.name + ".tmp").exists()
+    assert not leftover_tmp_files(side)
 
 
 def _tracks_kw() -> dict:

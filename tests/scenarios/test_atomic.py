@@ -7,7 +7,14 @@ import stat
 
 import pytest
 
-from scenarios.atomic import TMP_SUFFIX, atomic_path, atomic_write_bytes, atomic_write_text
+from scenarios.atomic import (
+    TMP_SUFFIX,
+    atomic_open,
+    atomic_path,
+    atomic_write_bytes,
+    atomic_write_text,
+    leftover_tmp_files,
+)
 
 
 def test_write_replaces_whole_file_with_normal_permissions(tmp_path):
@@ -48,3 +55,27 @@ def test_fsync_failure_keeps_the_old_file(tmp_path, monkeypatch):
         atomic_write_text(p, "lost")
     assert p.read_text() == "keep"
     assert [x.name for x in tmp_path.iterdir()] == ["x.txt"]
+
+
+def test_atomic_open_writes_through_a_file_object(tmp_path):
+    p = tmp_path / "s.npz"
+    with atomic_open(p) as f:
+        f.write(b"PK")
+        assert not p.exists()
+    assert p.read_bytes() == b"PK"
+    with atomic_open(tmp_path / "r.json", "w") as f:
+        f.write("ü")
+    assert (tmp_path / "r.json").read_text(encoding="utf-8") == "ü"
+    with pytest.raises(ValueError, match="mode"):
+        with atomic_open(p, "ab"):
+            pass
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["r.json", "s.npz"]
+
+
+def test_leftover_tmp_files_finds_only_the_destinations_temporaries(tmp_path):
+    p = tmp_path / "ep_[1].h5"  # glob characters in the name are taken literally
+    mine = tmp_path / f"ep_[1].h5.abc123{TMP_SUFFIX}"
+    other = tmp_path / f"ep_[2].h5.abc123{TMP_SUFFIX}"
+    for x in (p, mine, other, tmp_path / "ep_[1].h5.json"):
+        x.write_bytes(b"")
+    assert leftover_tmp_files(p) == [mine]
