@@ -13,6 +13,7 @@ import click
 
 from drogon.config import CONFIGS, VARIANTS
 from scenarios.atomic import atomic_write_text
+from sim.conventions import DT_S
 
 log = logging.getLogger(__name__)
 
@@ -301,7 +302,7 @@ def evaluate_cmd(
         samples = SubsetSequence(samples, idx)
     samples = _subset(samples, every, max_samples)
     delta = cfgs[0].delta if cfgs else 40
-    dt = cfgs[0].dt_s if cfgs else 0.1
+    dt = cfgs[0].dt_s if cfgs else DT_S
     methods = []
     if predictors or baseline:
         methods.append(const_vel_method(delta, dt))

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim.conventions import DT_S
+
 MANEUVERS: tuple[str, ...] = (
     "straight",
     "left",
@@ -63,7 +65,7 @@ def classify(
     past_valid: np.ndarray,
     future_xy_m: np.ndarray,
     future_valid: np.ndarray,
-    dt_s: float = 0.1,
+    dt_s: float = DT_S,
 ) -> np.ndarray:
     """One maneuver per agent.
 

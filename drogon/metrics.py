@@ -21,6 +21,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from sim.conventions import DT_S
+
 HORIZONS_S: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0)
 """Horizons of the paper's tables, seconds."""
 
@@ -107,7 +109,7 @@ class TrajectoryAccumulator:
         horizons_s: horizons to report.
     """
 
-    def __init__(self, dt_s: float = 0.1, horizons_s: tuple[float, ...] = HORIZONS_S) -> None:
+    def __init__(self, dt_s: float = DT_S, horizons_s: tuple[float, ...] = HORIZONS_S) -> None:
         self.dt_s = dt_s
         self.horizons_s = horizons_s
         self.sums = {h: np.zeros(2) for h in horizons_s}  # ade, fde

@@ -21,7 +21,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import torch
 
-from sim.conventions import transform_points
+from sim.conventions import DT_S, NUM_ZONES, transform_points
 from sim.sample import SceneSample
 
 
@@ -43,7 +43,7 @@ class Prediction:
     weights: np.ndarray
     intention: np.ndarray
     valid: np.ndarray
-    dt_s: float = 0.1
+    dt_s: float = DT_S
 
     @property
     def num_samples(self) -> int:
@@ -101,7 +101,7 @@ class ConstVelPredictor:
 
     name = "const-vel"
 
-    def __init__(self, delta: int = 40, dt_s: float = 0.1, num_goals: int = 5) -> None:
+    def __init__(self, delta: int = 40, dt_s: float = DT_S, num_goals: int = NUM_ZONES) -> None:
         self.delta = delta
         self.dt_s = dt_s
         self.num_goals = num_goals

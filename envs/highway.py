@@ -35,11 +35,11 @@ from envs.geometry import box_corners
 from envs.observations import SIGNAL_RANGE_M, EgoView, Kinematics, nearest_agents
 from envs.road import DrivableArea, LanePath, lane_polygon
 from envs.traffic import AgentFrame, History
-from sim.conventions import AgentClass
+from sim.conventions import DT_S, AgentClass
 
 HIGHWAY_DEFAULTS = {
-    "simulation_frequency": 10,
-    "policy_frequency": 10,
+    "simulation_frequency": round(1 / DT_S),
+    "policy_frequency": round(1 / DT_S),
     "duration": 30,
     "action": {"type": "DiscreteMetaAction", "longitudinal": True, "lateral": False},
 }
@@ -267,8 +267,8 @@ class HighwayIntersectionEnv(gym.Env):
         v0 = float(v.speed)
         v.target_speed = max(v0 + cmd.accel_mps2 / v.KP_A, 0.0)
         _, _, hw_term, hw_trunc, _ = self.hw.step(IDLE)
-        self.sim.time_s = round(self.sim.time_s + 0.1, 6)
-        self._accel = (float(v.speed) - v0) / 0.1
+        self.sim.time_s = round(self.sim.time_s + DT_S, 6)
+        self._accel = (float(v.speed) - v0) / DT_S
         self._s = self.path.project_near(v.position, self._s - 5.0, self._s + 15.0)[0]
         obs = self._observe()
         self.history.push(self.agents, self._ego_pose())

@@ -27,7 +27,7 @@ from collections.abc import Callable
 import numpy as np
 
 from envs.episode import EpisodeLog
-from sim.conventions import AgentClass
+from sim.conventions import DT_S, AgentClass
 
 # ----------------------------------------------------------------------- thresholds
 RED_STATES = frozenset("rRu")
@@ -48,8 +48,6 @@ WRONG_WAY_ANGLE_RAD = math.radians(120.0)
 ``WrongLaneTest.MAX_ALLOWED_ANGLE`` (120 deg)."""
 WRONG_WAY_TOLERANCE_M = 1.0
 """Wrong-way distance up to this is not an infraction (m)."""
-DT_S = 0.1
-"""Time step of the episode log (s)."""
 
 # CARLA Leaderboard, leaderboard/utils/statistics_manager.py, PENALTY_VALUE_DICT
 # (github.com/carla-simulator/leaderboard at aec81319de6bec57372f25aa94083c9ab0bd4223).

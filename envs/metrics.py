@@ -52,6 +52,7 @@ import numpy as np
 from envs import infractions as I
 from envs.episode import EpisodeLog
 from envs.geometry import box_corners, boxes_overlap_pairs
+from sim.conventions import DT_S
 
 # ----------------------------------------------------------------------- thresholds
 DRIVABLE_TOLERANCE_M = 0.3
@@ -84,7 +85,6 @@ SCORE_WEIGHTS = {
     "speed_limit_compliance": 4.0,
     "comfort": 2.0,
 }
-DT_S = 0.1
 
 
 # ----------------------------------------------------------------------- per-step tests

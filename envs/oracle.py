@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from envs.ego import EGO_ID, LANE_STRATEGIC_ONLY
-from envs.prediction import NUM_ZONES, WorldPrediction
+from envs.prediction import WorldPrediction
+from sim.conventions import NUM_ZONES
 
 _STATE_DIR: Path | None = None
 

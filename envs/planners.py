@@ -33,6 +33,7 @@ import numpy as np
 
 from envs import fastgeom
 from envs.observations import AGENT_FEATURES, EGO_FEATURES
+from sim.conventions import DT_S
 
 _E = {k: i for i, k in enumerate(EGO_FEATURES)}
 _A = {k: i for i, k in enumerate(AGENT_FEATURES)}
@@ -224,7 +225,7 @@ class PredictionPlannerParams:
     emergency_within_s: float = 1.0
     creep_after_s: float = 3.0
     creep_accel_mps2: float = 0.5
-    dt_s: float = 0.1
+    dt_s: float = DT_S
 
 
 def _disc_offsets(length: np.ndarray) -> np.ndarray:
@@ -466,7 +467,7 @@ class PredictionAwarePlanner(Planner):
         a = ag[sel].astype(np.float64)
         pos0 = a[:, [_A["x_m"], _A["y_m"]]]
         h0 = a[:, [_A["cos_h"], _A["sin_h"]]]
-        times = 0.1 * np.arange(1, t_n + 1)  # (T,)
+        times = DT_S * np.arange(1, t_n + 1)  # (T,)
         pred = obs["pred_xy"][sel, :, :t_n].astype(np.float64)  # (n, K, T, 2)
         pvalid = obs["pred_valid"][sel, :t_n] > 0.5  # (n, T)
         cv = pos0[:, None] + times[None, :, None] * a[:, None, [_A["vx_mps"], _A["vy_mps"]]]
@@ -543,7 +544,7 @@ class PredictionAwarePlanner(Planner):
             a_len,
             a_r,
             margin,
-            int(round(p.emergency_within_s / 0.1)),
+            int(round(p.emergency_within_s / DT_S)),
         )
         for h, out in ((hit, risks), (hit_soon, soon_risks)):
             p_agent = np.clip(np.einsum("nk,cnk->cn", w, h.astype(np.float64)), 0.0, 1.0)

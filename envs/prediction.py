@@ -12,10 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.conventions import DT_S
-
-NUM_ZONES = 5
-"""Size of the intention distribution (G = 5: the middle plus up to four arms)."""
+from sim.conventions import DT_S, NUM_ZONES
 
 
 @dataclass(frozen=True)

@@ -34,8 +34,8 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.geometry import apply
-from envs.predictors import NUM_ZONES, EnvPredictor, WorldPrediction, make_env_predictor
-from sim.conventions import DT_S
+from envs.predictors import EnvPredictor, WorldPrediction, make_env_predictor
+from sim.conventions import DT_S, NUM_ZONES
 
 FRAMES = ("ego", "world")
 

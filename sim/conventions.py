@@ -24,7 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 
 DT_S = 0.1
-"""Simulation and recording step (10 Hz, as HID)."""
+"""Simulation and recording step (10 Hz, as HID); also the closed-loop env step."""
+
+NUM_ZONES = 5
+"""G: the intention classes, HID's zones relative to an ego (0 = the middle, 1..4 = the
+arms clockwise from the ego's own; a three-way junction leaves one unused)."""
 
 
 class AgentClass(enum.IntEnum):

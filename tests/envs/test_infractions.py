@@ -11,7 +11,7 @@ import pytest
 from envs import infractions as I
 from envs import metrics as M
 from envs.episode import CollisionEvent, EpisodeLog
-from sim.conventions import AgentClass
+from sim.conventions import DT_S, AgentClass
 
 
 def _log(
@@ -70,7 +70,7 @@ def test_stop_sign_needs_a_stop_in_the_zone_at_an_all_way_stop():
 
 
 def test_junction_blocking_threshold_in_seconds():
-    steps = int(I.JUNCTION_BLOCK_TIME_S / I.DT_S)
+    steps = int(I.JUNCTION_BLOCK_TIME_S / DT_S)
     speeds = [5.0] + [0.0] * (steps + 1) + [5.0]
     inside = [1] * len(speeds)
     assert I.junction_blocking(_log(speeds, inside)) == 1.0
