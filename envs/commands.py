@@ -162,7 +162,7 @@ def closed_loop(
         env = json.loads(env_config) if env_config else {}
         if not isinstance(env, dict):
             raise click.UsageError("--env-config must be a JSON object")
-        IntersectionConfig.from_dict(env)  # reject unknown keys before any work
+        IntersectionConfig.from_dict(env, where="--env-config")  # unknown keys: before any work
         cfg = SuiteConfig(
             planners=_names(planners, "planner"),
             predictors=_names(predictors, "predictor"),

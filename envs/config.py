@@ -7,6 +7,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from scenarios.dictio import check_fields
+
 SUMO_BACKENDS = ("auto", "libsumo", "traci")
 """Values of ``sumo_backend`` (the same as :data:`sim.runner.BACKENDS`)."""
 
@@ -168,17 +170,18 @@ class IntersectionConfig:
         return dataclasses.asdict(self)
 
     @staticmethod
-    def from_dict(d: dict[str, Any] | None = None, **overrides: Any) -> IntersectionConfig:
+    def from_dict(
+        d: dict[str, Any] | None = None, *, where: str | None = None, **overrides: Any
+    ) -> IntersectionConfig:
         """Build a config from a dict plus keyword overrides.
+
+        ``where`` (e.g. ``"--env-config"``) says where ``d`` came from, for the message.
 
         Raises:
             ConfigError: an unknown key (the message lists the known ones) or a bad value.
         """
         merged = {**(d or {}), **overrides}
-        known = {f.name: f for f in dataclasses.fields(IntersectionConfig)}
-        unknown = sorted(set(merged) - set(known))
-        if unknown:
-            raise ConfigError(f"unknown config key(s) {unknown}; known: {sorted(known)}")
+        check_fields(IntersectionConfig, merged, "config key(s)", where, ConfigError)
         out = {}
         for k, v in merged.items():
             out[k] = tuple(v) if isinstance(v, list) else v

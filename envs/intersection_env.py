@@ -27,6 +27,7 @@ from envs.observations import SIGNAL_RANGE_M, EgoView, make_observation_types, n
 from envs.road import road_map
 from envs.scenario_source import demand_end_s, resolve_scenario
 from envs.traffic import AgentBook, AgentFrame, History
+from scenarios.dictio import check_keys
 from sim.conventions import DT_S
 from sim.runner import FrameState, SimulationAlreadyRunning, SumoError, SumoSimulation
 
@@ -113,11 +114,7 @@ class SumoDrivingEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if options:
-            unknown = sorted(set(options) - {"origin_arm", "dest_arm"})
-            if unknown:
-                raise ValueError(
-                    f"unknown reset option(s) {unknown}; known: ['dest_arm', 'origin_arm']"
-                )
+            check_keys(options, ("origin_arm", "dest_arm"), "reset option(s)", "reset(options=...)")
         self._seed = seed
         rng = self.np_random
         self.history.clear()

@@ -36,6 +36,7 @@ from envs.observations import SIGNAL_RANGE_M, EgoView, make_observation_types, n
 from envs.road import road_map
 from envs.scenario_source import resolve_scenario
 from envs.traffic import AgentBook, AgentFrame, History
+from scenarios.dictio import unknown_keys_message
 from sim.conventions import DT_S
 from sim.runner import FrameState, SumoError, SumoSimulation
 
@@ -350,12 +351,10 @@ class MultiEgoIntersectionEnv(ParallelEnv):
         self.seed = seed
         routes = {}
         if options:
-            unknown = sorted(set(options) - set(RESET_OPTIONS))
-            if unknown:
-                warnings.warn(
-                    f"unknown reset option(s) {unknown} ignored; known: {list(RESET_OPTIONS)}",
-                    stacklevel=2,
-                )
+            unknown = [k for k in options if k not in RESET_OPTIONS]
+            if unknown:  # warned, not raised: PettingZoo's API test passes options of its own
+                msg = unknown_keys_message(unknown, RESET_OPTIONS, "reset option(s)", "reset")
+                warnings.warn(f"{msg} (ignored)", stacklevel=2)
             routes = dict(options.get("routes") or {})
             for a in routes:
                 self._check_name(a)

@@ -73,7 +73,7 @@ def build_cmd(name: str, out_dir: Path, seed: int | None, overwrite: bool, spec_
                 d = json.loads(p.read_text())
             except json.JSONDecodeError as e:
                 raise ValueError(f"{p} is not valid JSON: {e}") from None
-            spec = ScenarioSpec.from_dict(d)
+            spec = ScenarioSpec.from_dict(d, where=str(p))
             if seed is not None:
                 spec = dataclasses.replace(spec, seed=seed)
         else:

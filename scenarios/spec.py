@@ -476,14 +476,15 @@ class ScenarioSpec:
         return to_jsonable(dataclasses.asdict(self))
 
     @staticmethod
-    def from_dict(d: dict[str, Any]) -> ScenarioSpec:
-        """Build a spec from a dict as written by :meth:`to_dict`.
+    def from_dict(d: dict[str, Any], where: str | None = None) -> ScenarioSpec:
+        """Build a spec from a dict as written by :meth:`to_dict`; ``where`` (a file)
+        prefixes the messages.
 
         Raises:
             SpecError: an unknown or missing key (named with its path), a value of
                 the wrong type, or an invalid value.
         """
-        return from_dict(ScenarioSpec, d, "spec", SpecError)
+        return from_dict(ScenarioSpec, d, f"{where}: spec" if where else "spec", SpecError)
 
     def replace(self, **changes: Any) -> ScenarioSpec:
         """``dataclasses.replace`` shorthand."""

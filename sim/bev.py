@@ -26,7 +26,6 @@ in a world raster and crops each sample's window out of it with ``cv2.warpAffine
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +33,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from scenarios.dictio import check_fields
 from sim.conventions import BevGrid
 
 DEFAULT_Z_RANGE_M = (-1.0, 4.0)
@@ -81,12 +81,10 @@ class BevConfig:
         return (self.z_min_m, self.z_max_m)
 
     @staticmethod
-    def from_dict(d: Mapping) -> BevConfig:
-        """Build from a mapping, rejecting unknown keys by name."""
-        known = {f.name for f in dataclasses.fields(BevConfig)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown BevConfig keys {unknown}; known: {sorted(known)}")
+    def from_dict(d: Mapping, where: str | None = None) -> BevConfig:
+        """Build from a mapping, rejecting unknown keys by name (``where``: where ``d``
+        came from, for the message)."""
+        check_fields(BevConfig, d, where=where)
         return BevConfig(**d)
 
 

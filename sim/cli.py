@@ -36,8 +36,9 @@ def _config_from(config_file: str | None, sets: tuple[str, ...], rasterizer: str
         node[parts[-1]] = v
     if rasterizer:
         d["rasterizer"] = rasterizer
+    where = " + ".join([*([config_file] if config_file else []), *(["--set"] if sets else [])])
     try:
-        return GenerateConfig.from_dict(d)
+        return GenerateConfig.from_dict(d, where=where or None)
     except (TypeError, ValueError) as exc:
         raise click.BadParameter(str(exc)) from exc
 

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from scenarios.atomic import TMP_SUFFIX, atomic_write_bytes, atomic_write_text
+from scenarios.dictio import check_fields
 from scenarios.files import MANIFEST, ScenarioFiles
 from scenarios.zones import Zones
 from sim.conventions import BevGrid
@@ -96,14 +97,16 @@ class GenerateConfig:
         return dataclasses.asdict(self)
 
     @staticmethod
-    def from_dict(d: dict) -> GenerateConfig:
-        def build(cls, sub: dict):
-            names = {f.name for f in dataclasses.fields(cls)}
-            unknown = set(sub) - names
-            if unknown:
-                raise ValueError(
-                    f"unknown {cls.__name__} keys {sorted(unknown)}; known: {sorted(names)}"
-                )
+    def from_dict(d: dict, where: str | None = None) -> GenerateConfig:
+        """Build from a JSON-like dict, rejecting unknown keys by name, in every section
+        (``lidar`` included); ``where`` (a file, ``--set``) prefixes the message."""
+        from sim.lidar_scene import LidarConfig
+
+        def section(name: str) -> str:
+            return f"{where}: {name}" if where else name
+
+        def build(cls, sub: dict, name: str | None = None):
+            check_fields(cls, sub, where=section(name) if name else where)
             kw = dict(sub)
             if cls is WindowConfig and "grid" in kw:
                 kw["grid"] = BevGrid(**kw["grid"])
@@ -116,10 +119,11 @@ class GenerateConfig:
             GenerateConfig,
             {k: v for k, v in d.items() if k not in ("record", "windows")},
         )
+        check_fields(LidarConfig, top.lidar, where=section("lidar"))
         return dataclasses.replace(
             top,
-            record=build(RecordConfig, d.get("record", {})),
-            windows=build(WindowConfig, d.get("windows", {})),
+            record=build(RecordConfig, d.get("record", {}), "record"),
+            windows=build(WindowConfig, d.get("windows", {}), "windows"),
         )
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from scenarios.dictio import check_fields
 from scenarios.scene import Material, StaticScene
 from sim.prisms import convex_pieces, edge_planes
 
@@ -130,12 +131,10 @@ class LidarConfig:
             )
 
     @staticmethod
-    def from_dict(d: Mapping) -> LidarConfig:
-        """Build from a mapping, rejecting unknown keys by name."""
-        known = {f.name for f in dataclasses.fields(LidarConfig)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown LidarConfig keys {unknown}; known: {sorted(known)}")
+    def from_dict(d: Mapping, where: str | None = None) -> LidarConfig:
+        """Build from a mapping, rejecting unknown keys by name (``where``: where ``d``
+        came from, for the message)."""
+        check_fields(LidarConfig, d, where=where)
         d = dict(d)
         if "reflectivity" in d:
             items = d["reflectivity"]

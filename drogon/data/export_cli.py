@@ -32,14 +32,21 @@ def export_h3d(
     from scenarios.files import ScenarioFiles
     from scenarios.scene import StaticScene
     from scenarios.zones import Zones
-    from sim.dataset import SCENARIO_DIR, SHARD_DIR, load_dataset_json, read_tracks, shard_name
+    from sim.dataset import (
+        DATASET_JSON,
+        SCENARIO_DIR,
+        SHARD_DIR,
+        load_dataset_json,
+        read_tracks,
+        shard_name,
+    )
     from sim.drivable import road_polygons
     from sim.generate import GenerateConfig
     from sim.samples import LidarRenderer
 
     root, out = Path(dataset), Path(out)
     meta = load_dataset_json(root)
-    cfg = GenerateConfig.from_dict(meta["config"])
+    cfg = GenerateConfig.from_dict(meta["config"], where=f"{root / DATASET_JSON}: config")
     if every < 1:
         raise ValueError(f"--every must be >= 1, got {every}")
     out.mkdir(parents=True, exist_ok=True)

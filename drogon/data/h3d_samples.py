@@ -45,6 +45,7 @@ from drogon.data.h3d import H3DScenario, find_scenarios, read_scenario
 from drogon.data.junction import ZoneDerivationError, derive_zones
 from drogon.data.lazy import LazyScenes
 from drogon.data.masks import DrivableMask, DrivablePolygons, find_drivable
+from scenarios.dictio import check_fields
 from scenarios.zones import Zones
 from sim.bev import StaticMapAccumulator, bev_window, points_in_boxes, pose4
 from sim.ply import read_points
@@ -371,10 +372,7 @@ def load_h3d(path: str | Path, config: H3DConfig | None = None, **overrides) -> 
     """
     config = config or H3DConfig()
     if overrides:
-        known = {f.name for f in dataclasses.fields(H3DConfig)}
-        bad = sorted(set(overrides) - known)
-        if bad:
-            raise ValueError(f"unknown H3D options {bad}; known: {sorted(known)}")
+        check_fields(H3DConfig, overrides, "H3D options", "load_h3d()")
         config = dataclasses.replace(config, **overrides)
     scenarios = [read_scenario(d) for d in find_scenarios(path)]
     return H3DScenes(scenarios, config)

@@ -53,6 +53,7 @@ from drogon.data.lanelet import CURB_TYPES, PAINT_TYPES, LaneletMap, read_lanele
 from drogon.data.lazy import LazyScenes
 from drogon.data.masks import DrivablePolygons
 from drogon.data.raster import channel_values, rasterize_boxes, rasterize_polygons
+from scenarios.dictio import check_fields
 from scenarios.zones import Zones
 from sim.conventions import DT_S, AgentClass, BevGrid, invert_se2, transform_points
 from sim.sample import SceneSample
@@ -305,10 +306,7 @@ def load_interaction(
     """
     config = config or InteractionConfig()
     if overrides:
-        known = {f.name for f in dataclasses.fields(InteractionConfig)}
-        bad = sorted(set(overrides) - known)
-        if bad:
-            raise ValueError(f"unknown INTERACTION options {bad}; known: {sorted(known)}")
+        check_fields(InteractionConfig, overrides, "INTERACTION options", "load_interaction()")
         config = dataclasses.replace(config, **overrides)
     path = Path(path)
     maps: dict[str, LaneletMap] = {}

@@ -28,6 +28,7 @@ def test_cli_rejects_bad_input():
     assert r.exit_code == 2 and "unknown planner 'warp-drive'" in r.output
     r = CliRunner().invoke(closed_loop, ["--env-config", '{"time_limt_s": 3}'])
     assert r.exit_code == 2 and "time_limt_s" in r.output
+    assert "--env-config: unknown config key(s)" in r.output and "'time_limit_s'" in r.output
     r = CliRunner().invoke(closed_loop, ["--env-config", "{oops"])
     assert r.exit_code == 2 and "not valid JSON" in r.output
 

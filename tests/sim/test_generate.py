@@ -60,6 +60,11 @@ def test_plan_is_deterministic_and_round_robin():
 def test_config_rejects_unknown_keys():
     with pytest.raises(ValueError, match="unknown RecordConfig keys.*durration_s"):
         GenerateConfig.from_dict({"record": {"durration_s": 3}})
+    # The section and the file are named; the lidar section is checked up front too.
+    with pytest.raises(ValueError, match=r"^gen\.json: record: unknown RecordConfig keys"):
+        GenerateConfig.from_dict({"record": {"durration_s": 3}}, where="gen.json")
+    with pytest.raises(ValueError, match=r"^lidar: unknown LidarConfig keys \['beams'\]"):
+        GenerateConfig.from_dict({"lidar": {"beams": 3}})
     with pytest.raises(ValueError, match="unknown rasterizer"):
         GenerateConfig(rasterizer="raytrace")
     rt = GenerateConfig.from_dict(fast_config().to_dict())
