@@ -34,6 +34,7 @@ Documented choices the paper leaves open (see also ``drogon.config``):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -107,6 +108,14 @@ class Pointwise(nn.Module):
         else:
             y = torch.baddbmm(self.bias[None, :, None], w_b, x3)  # (M, out, h*w)
         return y.reshape(m, -1, h, w)  # (M, out, h, w)
+
+
+def pixel_shuffle2(x: torch.Tensor) -> torch.Tensor:
+    """``F.pixel_shuffle(x, 2)`` as one permuted copy (several times faster on CPU):
+    ``(M, 4C, r, r) -> (M, C, 2r, 2r)``, channel ``4c + 2i + j`` to cell ``(2a + i, 2b + j)``."""
+    m, c4, r, _ = x.shape
+    y = x.view(m, c4 // 4, 2, 2, r, r).permute(0, 1, 4, 2, 5, 3)  # (M, C, a, i, b, j)
+    return y.reshape(m, c4 // 4, 2 * r, 2 * r)
 
 
 def mlp(sizes: list[int], last_relu: bool = False) -> nn.Sequential:
@@ -293,6 +302,33 @@ class PosteriorEncoder(nn.Module):
         return mu, logvar.clamp(-8.0, 8.0)
 
 
+class PerStepMLP(nn.Sequential):
+    """One ``2 -> hidden -> out`` MLP per step, applied to points: ``(T, N, 2) -> (T, N, out)``.
+
+    Stored as the grouped 1x1 convolutions ``Conv2d(2T, hidden*T, groups=T)``, ReLU,
+    ``Conv2d(hidden*T, out*T, groups=T)`` (the state-dict layout of checkpoints), and
+    computed as two batched matmuls: oneDNN's grouped convolution with two input
+    channels per group, and the ReLU on its blocked output, cost several times more.
+    """
+
+    def __init__(self, steps: int, hidden: int, out: int) -> None:
+        super().__init__(
+            nn.Conv2d(2 * steps, hidden * steps, 1, groups=steps),
+            nn.ReLU(),
+            nn.Conv2d(hidden * steps, out * steps, 1, groups=steps),
+        )
+        self.steps, self.hidden, self.out = steps, hidden, out
+
+    def forward(self, pts: torch.Tensor) -> torch.Tensor:
+        first, _, last = self
+        t, hid = self.steps, self.hidden
+        w1 = first.weight.view(t, hid, 2).transpose(1, 2)  # (T, 2, hidden)
+        h = torch.baddbmm(first.bias.view(t, 1, hid), pts, w1)  # (T, N, hidden)
+        h = F.relu(h) if torch.is_grad_enabled() else h.relu_()
+        w2 = last.weight.view(t, self.out, hid).transpose(1, 2)  # (T, hidden, out)
+        return torch.baddbmm(last.bias.view(t, 1, self.out), h, w2)  # (T, N, out)
+
+
 class HeatmapDecoder(nn.Module):
     """P(H | z, c): a seed grid from the conditioning vector, upsampled to the heatmaps.
 
@@ -332,12 +368,7 @@ class HeatmapDecoder(nn.Module):
             # per step, a per-cell MLP of the offset from the constant-velocity point
             # (grouped 1x1 convs, one group per heatmap), added to the logits (and
             # to the raw offsets: a cell's offset to the CV point is a function of it)
-            p = self.per_step
-            self.fine = nn.Sequential(
-                nn.Conv2d(2 * t, 8 * p * t, 1, groups=t),
-                nn.ReLU(),
-                nn.Conv2d(8 * p * t, p * t, 1, groups=t),
-            )
+            self.fine = PerStepMLP(t, 8 * self.per_step, self.per_step)
         times = torch.arange(1, t + 1, dtype=torch.float32) * cfg.out_step * cfg.dt_s
         self.register_buffer("times_s", times, persistent=False)
         outs = [*chans[1:], self.per_step * cfg.delta_out]
@@ -371,15 +402,33 @@ class HeatmapDecoder(nn.Module):
             out.append(conv(ctx))
         return out
 
-    def kinematic_offsets(
-        self, r: int, last_xy_m: torch.Tensor, vel_mps: torch.Tensor
-    ) -> torch.Tensor:
-        """``(A, 2T, r, r)``: cell centre minus the constant-velocity point of each step / 10 m."""
+    def _cv_offsets(self, r: int, last_xy_m: torch.Tensor, vel_mps: torch.Tensor) -> torch.Tensor:
+        """``(A, T, r, r, 2)``: cell centre minus each step's constant-velocity point / 10 m."""
         cc = cell_centres_m(r, self.cfg.extent_m / r, last_xy_m.device)  # (r, r, 2)
         cv = last_xy_m[:, None] + vel_mps[:, None] * self.times_s[None, :, None]  # (A, T, 2)
         off = (cc[None, None] - cv[:, :, None, None, :]) / KINEMATIC_SCALE_M  # (A, T, r, r, 2)
-        off = off.clamp(-4.0, 4.0).permute(0, 1, 4, 2, 3)  # (A, T, 2, r, r)
+        return off.clamp(-4.0, 4.0)
+
+    def kinematic_offsets(
+        self, r: int, last_xy_m: torch.Tensor, vel_mps: torch.Tensor
+    ) -> torch.Tensor:
+        """``(A, 2T, r, r)``: :meth:`_cv_offsets` as conv channels ``2t + d``."""
+        off = self._cv_offsets(r, last_xy_m, vel_mps).permute(0, 1, 4, 2, 3)  # (A, T, 2, r, r)
         return off.reshape(len(last_xy_m), -1, r, r)  # (A, 2T, r, r)
+
+    def fine_term(self, last_xy_m: torch.Tensor, vel_mps: torch.Tensor) -> torch.Tensor:
+        """``(A, P*T, 2, 2, S/2, S/2)``: the per-cell MLP of the CV offsets, in phase layout
+        and in the output's channel order (``T`` logits, then ``(T, 2)`` offsets)."""
+        s, t, p = self.cfg.out_size_px, self.cfg.delta_out, self.per_step
+        off = self._cv_offsets(s, last_xy_m, vel_mps)  # (A, T, S, S, 2)
+        a = len(off)
+        y = self.fine(off.transpose(0, 1).reshape(t, -1, 2))  # (T, A*S*S, P)
+        y = y.view(t, a, s // 2, 2, s // 2, 2, p)  # (T, A, h, i, w, j, P): cell (2h+i, 2w+j)
+        logit = y[..., 0].permute(1, 0, 3, 5, 2, 4)  # (A, T, i, j, h, w)
+        if p == 1:
+            return logit.contiguous()
+        off_ch = y[..., 1:].permute(1, 0, 6, 3, 5, 2, 4).reshape(a, 2 * t, 2, 2, s // 2, s // 2)
+        return torch.cat([logit, off_ch], dim=1)  # (A, 3T, 2, 2, h, w)
 
     def agent_context(
         self,
@@ -409,26 +458,9 @@ class HeatmapDecoder(nn.Module):
             if self.kin:
                 parts.append(self.kinematic_offsets(r, last_xy_m, vel_mps))  # (A, 2T, r, r)
             out.append(conv(torch.cat(parts, dim=1)))  # (A, C_i, r, r)
-        fine = None
-        if self.kin:
-            s = self.cfg.out_size_px
-            f = self.fine(self.kinematic_offsets(s, last_xy_m, vel_mps))  # (A, P*T, S, S)
-            a, c = f.shape[:2]
-            f = f.reshape(a, c, s // 2, 2, s // 2, 2).permute(0, 1, 3, 5, 2, 4)  # (A,PT,2,2,h,w)
-            fine = self._channel_order(f.contiguous())
+        fine = self.fine_term(last_xy_m, vel_mps) if self.kin else None
         cv = last_xy_m[:, None] + vel_mps[:, None] * self.times_s[None, :, None]  # (A, T, 2)
         return out, fine, cv
-
-    def _channel_order(self, f: torch.Tensor) -> torch.Tensor:
-        """The grouped ``fine`` MLP emits per step ``[logit, dx, dy]``; reorder to the
-        output layout ``[T logits, then (T, 2) offsets]`` (no-op without offsets)."""
-        if self.per_step == 1:
-            return f
-        a, _, *rest = f.shape
-        t = self.cfg.delta_out
-        f = f.reshape(a, t, 3, *rest)  # (A, T, 3, 2, 2, h, w)
-        logit, off = f[:, :, 0], f[:, :, 1:]  # (A, T, 2, 2, h, w), (A, T, 2, 2, 2, h, w)
-        return torch.cat([logit, off.reshape(a, 2 * t, *rest)], dim=1)  # (A, 3T, 2, 2, h, w)
 
     def forward(
         self,
@@ -462,9 +494,11 @@ class HeatmapDecoder(nn.Module):
             r = x.shape[-1]
             x = x.view(a, per_agent, -1, r, r) + levels[i][:, None]  # (A, K, C_i, r, r)
             x = F.relu_(x).view(m, -1, r, r)  # (M, C_i, r, r)
+            if i == last and points_only and isinstance(up, Pointwise):
+                return self._read_points(u, x, fine, cv, per_agent)
             x = up(x)  # (M, 4*C_next, r, r)
             if i < last:
-                x = F.relu_(F.pixel_shuffle(x, 2))  # (M, C_next, 2r, 2r)
+                x = F.relu_(pixel_shuffle2(x))  # (M, C_next, 2r, 2r)
         r = x.shape[-1]
         t = self.cfg.delta_out
         c = self.per_step * t
@@ -473,7 +507,14 @@ class HeatmapDecoder(nn.Module):
             x = x + fine[:, None] if torch.is_grad_enabled() else x.add_(fine[:, None])
         x = x.reshape(m, c, 2, 2, r, r)  # (M, P*T, 2, 2, S/2, S/2)
         if points_only:
-            return self._read_points(u, x, cv, per_agent)
+            flat = x.view(m, c, -1)  # (M, P*T, 4*h*w), a view
+            return self._points_from(
+                u,
+                x[:, :t],
+                (lambda best: self._gather_rows(flat, best)) if c > t else None,
+                cv,
+                per_agent,
+            )
         logits = x[:, :t]
         pull = None
         if self.cfg.anchor_head:
@@ -506,19 +547,78 @@ class HeatmapDecoder(nn.Module):
 
     @torch.no_grad()
     def _read_points(
-        self, u: torch.Tensor, x: torch.Tensor, cv: torch.Tensor, per_agent: int
+        self,
+        u: torch.Tensor,
+        feat: torch.Tensor,
+        fine: torch.Tensor | None,
+        cv: torch.Tensor,
+        per_agent: int,
     ) -> tuple[torch.Tensor, None]:
-        """The read-out points without the dense offset maps (the same values as
-        ``argmax_offset_phase`` on :meth:`forward`'s outputs, or the parabola read-out).
+        """The read-out points from the last level's features ``(M, C, h, h)``: the same
+        values as ``argmax_offset_phase`` on :meth:`forward`'s outputs (or the parabola
+        read-out), without the dense offset maps.
 
-        The logits get the anchor bump in place, as two separable broadcast adds; the
-        offsets are evaluated only at each heatmap's arg-max cell.
+        The last (bias-free) 1x1 layer is evaluated on its logit rows only; its offset
+        rows, and the ``fine`` term's offset channels, only at each heatmap's arg-max cell.
+        """
+        m, c, h, _ = feat.shape
+        t, a = self.cfg.delta_out, m // per_agent
+        w = self.ups[-1].weight  # (4*P*T, C): row 4 * channel + phase
+        f3 = feat.reshape(m, c, h * h)
+        logits = torch.bmm(w[: 4 * t].expand(m, -1, -1), f3)  # (M, 4T, h*h)
+        logits = logits.view(a, per_agent, t, 2, 2, h, h)
+        if fine is not None:
+            logits.add_(fine[:, None, :t])
+        logits = logits.view(m, t, 2, 2, h, h)
+        if self.per_step == 1:
+            return self._points_from(u, logits, None, cv, per_agent)
+
+        def offsets_at(best: torch.Tensor) -> torch.Tensor:
+            ph, rem = best // (h * h), best % (h * h)  # (M, T) phase i*2+j, coarse cell
+            g = f3.gather(2, rem[:, None, :].expand(m, c, t))  # (M, C, T)
+            ch = t + 2 * torch.arange(t, device=u.device)[None, :, None]  # (1, T, 1) dx rows
+            d = torch.arange(2, device=u.device)[None, None, :]  # (1, 1, 2)
+            rows = 4 * (ch + d) + ph[..., None]  # (M, T, 2)
+            raw = torch.einsum("mtdc,mct->mtd", w[rows], g)  # (M, T, 2)
+            if fine is not None:
+                flat = fine.view(len(fine), fine.shape[1], -1)  # (A, 3T, 4*h*h)
+                rep = torch.arange(m, device=u.device) // per_agent
+                raw = raw + self._gather_rows(flat, best, rep)
+            return raw
+
+        return self._points_from(u, logits, offsets_at, cv, per_agent)
+
+    def _gather_rows(
+        self, flat: torch.Tensor, best: torch.Tensor, rows: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """``(M, T, 2)``: the (dx, dy) channels of step t at ``best[m, t]``, from
+        ``flat (R, 3T, 4*h*h)`` (row ``rows[m]``, default ``m``)."""
+        m, t = best.shape
+        if rows is None:
+            rows = torch.arange(m, device=best.device)
+        ch = t + 2 * torch.arange(t, device=best.device)[None, :]  # (1, T) dx channels
+        r = rows[:, None]
+        return torch.stack([flat[r, ch, best], flat[r, ch + 1, best]], dim=-1)
+
+    @torch.no_grad()
+    def _points_from(
+        self,
+        u: torch.Tensor,
+        logits: torch.Tensor,
+        offsets_at: Callable[[torch.Tensor], torch.Tensor] | None,
+        cv: torch.Tensor,
+        per_agent: int,
+    ) -> tuple[torch.Tensor, None]:
+        """``(M, T, 2)`` points from the logits ``(M, T, 2, 2, h, h)`` (phase layout, changed
+        in place) and ``offsets_at(best) -> (M, T, 2)``, the raw offsets at the arg-max
+        cells (None without ``offset_head``: the parabola read-out).
+
+        The logits get the anchor bump in place, as two separable broadcast adds.
         """
         m, t = len(u), self.cfg.delta_out
         res = self.cfg.out_res_m
         half = 0.5 * self.cfg.extent_m
-        h = x.shape[-1]
-        logits = x[:, :t]  # (M, T, 2, 2, h, h), a view
+        h = logits.shape[-1]
         anchor = None
         if self.cfg.anchor_head:
             anchor = self._anchor_points(u, cv, per_agent)  # (M, T, 2)
@@ -528,14 +628,10 @@ class HeatmapDecoder(nn.Module):
             dy2 = (anchor[..., 1, None, None] - ys).pow_(2).mul_(scale)  # (M, T, 2i, h)
             dx2 = (anchor[..., 0, None, None] - xs).pow_(2).mul_(scale)  # (M, T, 2j, w)
             logits.sub_(dy2[:, :, :, None, :, None]).sub_(dx2[:, :, None, :, None, :])
-        if self.per_step == 1:
+        if offsets_at is None:
             return subcell_argmax_phase(logits, res), None
-        flat = x.view(m, 3 * t, 4 * h * h)  # a view: no copy of the dense maps
-        best = flat[:, :t].max(dim=-1).indices  # (M, T) index into (i, j, a, b)
-        rows_m = torch.arange(m, device=u.device)[:, None]  # (M, 1)
-        ch = t + 2 * torch.arange(t, device=u.device)[None, :]  # (1, T) dx channels
-        raw = torch.stack([flat[rows_m, ch, best], flat[rows_m, ch + 1, best]], dim=-1)
-        raw = raw + self.offset_bias[None]  # (M, T, 2)
+        best = logits.reshape(m, t, 4 * h * h).argmax(dim=-1)  # (M, T) index into (i, j, a, b)
+        raw = offsets_at(best) + self.offset_bias[None]  # (M, T, 2)
         ph_idx, rem = best // (h * h), best % (h * h)
         row = (2 * (rem // h) + ph_idx // 2).to(u.dtype)  # (M, T)
         col = (2 * (rem % h) + ph_idx % 2).to(u.dtype)

@@ -113,8 +113,8 @@ def test_anchor_needs_the_kinematic_context():
 
 @pytest.mark.parametrize(
     "options",
-    [{}, {"anchor_head": False}, {"offset_head": False}],
-    ids=["offset-anchor", "offset", "anchor-parabola"],
+    [{}, {"anchor_head": False}, {"offset_head": False}, {"dec_up_kernel": 3}],
+    ids=["offset-anchor", "offset", "anchor-parabola", "3x3-last-layer"],
 )
 def test_point_read_out_equals_the_dense_read_out(scenes, options):
     """predict's read-out (offsets only at the arg-max) = the dense maps' read-out."""
@@ -140,3 +140,26 @@ def test_point_read_out_equals_the_dense_read_out(scenes, options):
         pts, _ = model.decoder(u, ctx, 3, points_only=True)
     assert pts.shape == ref.shape == (len(u), cfg.delta_out, 2)
     torch.testing.assert_close(pts, ref, atol=1e-3, rtol=1e-4)
+
+
+@pytest.mark.parametrize("offset_head", [True, False])
+def test_fine_term_equals_the_grouped_convolutions_it_is_stored_as(offset_head):
+    torch.manual_seed(0)
+    cfg = make_config("small", overrides={"offset_head": offset_head, "anchor_head": False})
+    dec = Drogon(cfg).decoder
+    for p in dec.fine.parameters():
+        torch.nn.init.normal_(p)
+    last, vel = torch.randn(3, 2) * 5, torch.randn(3, 2) * 3
+    s, t, per = cfg.out_size_px, cfg.delta_out, dec.per_step
+    # reference: the grouped 1x1 convs over the (A, 2T, S, S) offsets, channel t*P + k
+    f = torch.nn.Sequential.forward(dec.fine, dec.kinematic_offsets(s, last, vel))
+    f = f.reshape(3, t, per, s // 2, 2, s // 2, 2).permute(0, 1, 2, 4, 6, 3, 5)  # (A,T,P,i,j,h,w)
+    ref = [f[:, :, 0]] + ([f[:, :, 1:].reshape(3, 2 * t, 2, 2, s // 2, s // 2)] if per > 1 else [])
+    torch.testing.assert_close(dec.fine_term(last, vel), torch.cat(ref, dim=1))
+
+
+def test_pixel_shuffle2_equals_pixel_shuffle():
+    from drogon.model import pixel_shuffle2
+
+    x = torch.randn(3, 8, 5, 5)
+    torch.testing.assert_close(pixel_shuffle2(x), torch.nn.functional.pixel_shuffle(x, 2))
