@@ -31,10 +31,10 @@ test-timing: setup
 	$(BIN)/pytest -q -n 1 -m timing $(PYTEST_ARGS)
 
 lint: setup
-	$(BIN)/ruff check scenarios sim drogon envs tests bench
+	$(BIN)/ruff check scenarios sim drogon envs app tests bench
 
 format: setup
-	$(BIN)/ruff format scenarios sim drogon envs tests bench
+	$(BIN)/ruff format scenarios sim drogon envs app tests bench
 
 bench: setup
 	$(BIN)/drogon-sim bench --out bench/results/bench.md --json bench/results/bench.json

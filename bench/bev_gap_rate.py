@@ -1,6 +1,6 @@
 """Closed-loop DROGON speed with each BEV frame source, interleaved on one machine.
 
-The case of the ``drogon`` row of ``drogon-sim bench`` (:func:`envs.benchmarks.bench_drogon`:
+The case of the ``drogon`` row of ``drogon-sim bench`` (:func:`app.bench.registry.bench_drogon`:
 prediction-aware planner, DROGON shipped checkpoint replanning at 2 Hz,
 ``urban-4way-signal``, seed 0, resets included, the last episode cut at the time
 limit) for ``lidar`` and ``analytic`` frames, one after the other for ``--repeats``
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> None:
     import torch
 
     import envs.predictors as registry
-    from envs.benchmarks import load_script
+    from app.bench import env as mod
     from envs.bev import FRAME_SOURCES
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -50,7 +50,6 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    mod = load_script("bench_env")
     sc = "urban-4way-signal"
 
     def case(frames: str):

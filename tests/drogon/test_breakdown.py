@@ -9,10 +9,10 @@ import pytest
 import torch
 from click.testing import CliRunner
 
+from app.cli import main
 from drogon.evaluate import BREAKDOWNS, const_vel_method, evaluate
 from drogon.maneuvers import MANEUVERS, classify
 from drogon.samples import write_npz_dataset
-from envs.cli import main
 
 DT = 0.1
 

@@ -11,11 +11,11 @@ import pytest
 import torch
 from click.testing import CliRunner
 
+from app.cli import main
 from drogon.checkpoint import load_model, save_model
 from drogon.config import make_config
 from drogon.model import Drogon
 from drogon.samples import write_npz_dataset
-from envs.cli import main
 
 torch.set_num_threads(1)
 HORIZONS = ["1.0", "2.0", "3.0", "4.0"]
@@ -113,7 +113,7 @@ def test_ddp_two_cpu_processes(tmp_path, tiny):
         "--nproc-per-node=2",
         f"--master-port={_free_port()}",
         "-m",
-        "envs.cli",
+        "app.cli",
         "train",
         "--data",
         str(data),

@@ -14,8 +14,8 @@ import pytest
 import torch
 from click.testing import CliRunner
 
+from app.cli import main
 from drogon.checkpoint import read_metadata
-from envs.cli import main
 
 ETHUCY = Path(__file__).resolve().parents[3] / "shared" / "data" / "ethucy" / "datasets"
 

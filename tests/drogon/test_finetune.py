@@ -6,6 +6,7 @@ import pytest
 import torch
 from click.testing import CliRunner
 
+from app.cli import main
 from drogon.checkpoint import CheckpointError, load_model, load_state, save_model
 from drogon.config import DrogonConfig, parse_overrides
 from drogon.finetune import FinetuneError, _ReadOnce, finetune, finetune_config
@@ -14,7 +15,6 @@ from drogon.samples import write_npz_dataset
 from drogon.selection import SelectionError, select_samples
 from drogon.stages import STAGES, StageError, freeze_stages, stage_modules, train_mode
 from drogon.train import TrainError, lr_factor, train
-from envs.cli import main
 
 torch.set_num_threads(1)
 

@@ -8,13 +8,13 @@ import pytest
 import torch
 from click.testing import CliRunner
 
+from app.cli import main
 from drogon.checkpoint import save_model
 from drogon.config import make_config
 from drogon.latent import latent_report
 from drogon.model import Drogon
 from drogon.samples import write_npz_dataset
 from drogon.train import train
-from envs.cli import main
 
 torch.set_num_threads(1)
 

@@ -7,7 +7,7 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from envs.cli import main
+from app.cli import main
 from scenarios.presets import preset_names
 
 

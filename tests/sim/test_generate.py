@@ -167,7 +167,7 @@ def test_sigkill_then_resume_gives_the_same_hash(tmp_path):
         "--set",
         "windows.delta=20",
     ]
-    cli = [sys.executable, "-m", "envs.cli", "generate"]
+    cli = [sys.executable, "-m", "app.cli", "generate"]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     ref = subprocess.run(
         [*cli, *args, "--out", str(tmp_path / "ref")],

@@ -7,9 +7,9 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from envs.bench_table import COLUMNS, BenchRow, Goal, format_markdown, format_number
-from envs.benchmarks import BENCHMARKS, resolve_names
-from envs.cli import main
+from app.bench.registry import BENCHMARKS, resolve_names
+from app.bench.table import COLUMNS, BenchRow, Goal, format_markdown, format_number
+from app.cli import main
 
 
 def _table_lines(md: str) -> list[list[str]]:

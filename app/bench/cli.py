@@ -1,6 +1,6 @@
 """``drogon-sim bench``: every benchmark, one Markdown table (and JSON).
 
-Runs the benchmarks of :mod:`envs.benchmarks` one after the other and writes one
+Runs the benchmarks of :mod:`app.bench.registry` one after the other and writes one
 table: what each row measures, the median value, the baseline measured in the
 same run, the ratio, the goal and whether it is met. Timing runs must not share
 the CPU with other heavy jobs.
@@ -17,9 +17,9 @@ from pathlib import Path
 
 import click
 
-from envs.bench_sizes import FULL, QUICK
-from envs.bench_table import format_markdown
-from envs.benchmarks import BENCHMARKS, BenchReport, resolve_names
+from app.bench.registry import BENCHMARKS, BenchReport, resolve_names
+from app.bench.sizes import FULL, QUICK
+from app.bench.table import format_markdown
 from scenarios.atomic import atomic_write_text
 
 
@@ -100,7 +100,7 @@ def bench(
         names = resolve_names(_split(only))
     except KeyError as exc:
         raise click.UsageError(str(exc).strip("'\"")) from None
-    from envs.benchmarks import run_benchmarks
+    from app.bench.registry import run_benchmarks
 
     sizes = QUICK if quick else FULL
     created = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")

@@ -1,8 +1,10 @@
 """The ``drogon-sim`` command line: one group, one subcommand per job.
 
 Subcommands live beside the code they drive (``scenarios/cli.py``,
-``sim/cli.py``, ``drogon/cli.py``, ``envs/commands.py``) and are imported
-lazily, so ``drogon-sim scenario list`` does not pay for importing torch.
+``sim/cli.py``, ``drogon/cli.py``, ``envs/commands.py``; the demo and the
+benchmarks in this package) and are imported lazily, so ``drogon-sim scenario
+list`` does not pay for importing torch. ``python -m app.cli`` is the same
+command (``torchrun ... -m app.cli train`` for DDP).
 """
 
 from __future__ import annotations
@@ -21,13 +23,13 @@ COMMANDS: dict[str, str] = {
     "closed-loop": "envs.commands:closed_loop",
     "simulate": "sim.cli:simulate",
     "export": "drogon.data.export_cli:export",
-    "demo": "envs.demo:demo",
+    "demo": "app.demo:demo",
     "train": "drogon.cli:train_cmd",
     "evaluate": "drogon.cli:evaluate_cmd",
     "latent": "drogon.cli:latent_cmd",
     "curve": "drogon.cli:curve_cmd",
     "finetune": "drogon.finetune:finetune_cmd",
-    "bench": "envs.bench_cli:bench",
+    "bench": "app.bench.cli:bench",
 }
 
 

@@ -1,4 +1,4 @@
-"""How much each benchmark of :mod:`envs.benchmarks` measures: full and quick sizes."""
+"""How much each benchmark of :mod:`app.bench.registry` measures: full and quick sizes."""
 
 from __future__ import annotations
 

@@ -1,16 +1,19 @@
 """Every benchmark of the project, as rows of one table.
 
-Each registered benchmark (:data:`BENCHMARKS`, name -> function) runs one of the
-``bench/*.py`` scripts through the measuring function it exposes, at the sizes of a
-:class:`BenchSizes` (:data:`FULL` for the README figures, :data:`QUICK` for a smoke
-test), and returns :class:`~envs.bench_table.BenchRow` s with the baseline measured
-in the same run and the goal it is held to. The scripts stay
-runnable on their own; they are loaded here by path (``bench/`` is not a package).
+Each registered benchmark (:data:`BENCHMARKS`, name -> function) runs the measuring
+function of one module of :mod:`app.bench` (imported on first use, so listing the
+benchmarks imports none of them) at the sizes of a :class:`BenchSizes` (:data:`FULL`
+for the README figures, :data:`QUICK` for a smoke test), and returns
+:class:`~app.bench.table.BenchRow` s with the baseline measured in the same run and
+the goal it is held to. The one script still outside the package,
+``bench/bench_inference.py``, is loaded by path from a source checkout
+(:func:`load_script`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import importlib.util
 import logging
 import os
@@ -22,16 +25,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 
-from envs.bench_sizes import FULL, BenchSizes
-from envs.bench_table import BenchRow, Goal
+from app.bench.sizes import FULL, BenchSizes
+from app.bench.table import BenchRow, Goal
 
 log = logging.getLogger(__name__)
 
-BENCH_DIR = Path(__file__).resolve().parent.parent / "bench"
-"""Folder of the benchmark scripts (in the source checkout)."""
+ROOT = Path(__file__).resolve().parents[2]
+"""The source checkout this package sits in (``bench/``, ``checkpoints/``), if it is one."""
 
-CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints/drogon-small/model.safetensors"
-"""The shipped DROGON checkpoint timed by the ``inference`` benchmark."""
+BENCH_DIR = ROOT / "bench"
+"""Folder of the benchmark scripts that are not modules of the package (in the checkout)."""
+
+CHECKPOINT = ROOT / "checkpoints/drogon-small/model.safetensors"
+"""The shipped DROGON checkpoint timed by the ``inference`` benchmark (random-init
+weights are timed where it is not there)."""
 
 RECORD_GOAL_FPS = 2000.0
 LIDAR_GOAL_FPS = 100.0
@@ -46,8 +53,14 @@ ETHUCY_CONST_VEL_M = (0.52, 1.14)
 ETHUCY_TOL_M = 0.01
 
 
+def _module(name: str) -> ModuleType:
+    """The measuring module ``app.bench.<name>``."""
+    return importlib.import_module(f"app.bench.{name}")
+
+
 def load_script(name: str) -> ModuleType:
-    """Import ``bench/<name>.py`` as a module (cached in ``sys.modules``).
+    """Import ``bench/<name>.py`` of the source checkout as a module (cached in
+    ``sys.modules``).
 
     Raises:
         FileNotFoundError: the script is not there (an installed package without the
@@ -74,6 +87,16 @@ def load_script(name: str) -> ModuleType:
     return module
 
 
+THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+"""BLAS/OpenMP thread variables the one-thread benchmarks default to 1 (for the processes
+they start, e.g. the vector env's workers; set before numpy loads when run as scripts)."""
+
+
+def _one_thread_default() -> None:
+    for var in THREAD_VARS:
+        os.environ.setdefault(var, "1")
+
+
 def _threads(n: int) -> None:
     import torch
 
@@ -86,7 +109,7 @@ BenchResult = tuple[list[BenchRow], dict]
 
 def bench_scenarios(sz: BenchSizes) -> BenchResult:
     """Sampled scenario specs built through netconvert."""
-    m = load_script("bench_scenarios").measure_builds(sz.scenario_count, seed=0, progress=False)
+    m = _module("builds").measure_builds(sz.scenario_count, seed=0, progress=False)
     failures = sum(c for k, c in m["reasons"].items() if k.startswith("build:"))
     rejected = sum(c for k, c in m["reasons"].items() if k.startswith("spec:"))
     times = m["build_s"]
@@ -108,7 +131,7 @@ def bench_scenarios(sz: BenchSizes) -> BenchResult:
 
 def bench_record(sz: BenchSizes) -> BenchResult:
     """Recorded frames/s per worker vs the bare SUMO step."""
-    rows = load_script("bench_record").measure_recording(
+    rows = _module("record").measure_recording(
         sz.record_presets, sz.record_seconds, sz.record_repeats, sz.record_warmup_s
     )
     out = []
@@ -136,7 +159,7 @@ def bench_record(sz: BenchSizes) -> BenchResult:
 
 def bench_hid(sz: BenchSizes) -> BenchResult:
     """Wall time of a HID-scale tracks-only generation run."""
-    s = load_script("bench_record").measure_hid_scale(sz.hid_count, sz.hid_workers, False)
+    s = _module("record").measure_hid_scale(sz.hid_count, sz.hid_workers, False)
     wall, frames = s["total_wall_s"], s["frames"]
     row = BenchRow(
         bench="hid",
@@ -156,7 +179,7 @@ def bench_hid(sz: BenchSizes) -> BenchResult:
 
 def bench_generate(sz: BenchSizes) -> BenchResult:
     """HID-scale generation with LiDAR samples, extrapolated from N episodes."""
-    mod = load_script("bench_generate")
+    mod = _module("generate")
     quick = sz.name == "quick"
     episodes = 2 if quick else 8
     record = {"duration_s": 5.0, "warmup_s": 5.0, "max_egos": 1, "min_ego_frames": 5}
@@ -186,7 +209,8 @@ def bench_generate(sz: BenchSizes) -> BenchResult:
 
 def bench_lidar(sz: BenchSizes) -> BenchResult:
     """LiDAR scan + BEV projection frames/s per core vs the analytic rasterizer."""
-    mod = load_script("bench_lidar")
+    _one_thread_default()
+    mod = _module("lidar")
     from sim.lidar import LidarConfig, LidarScene
 
     scene, scene_name = mod.load_scene(False)
@@ -273,7 +297,8 @@ def _env_row(measures: str, r: dict, hw: dict, goal: float | None) -> BenchRow:
 
 def bench_env(sz: BenchSizes) -> BenchResult:
     """Env simulated seconds per wall second with Const-Vel vs highway-env."""
-    mod = load_script("bench_env")
+    _one_thread_default()
+    mod = _module("env")
     _threads(1)
     sc, s, seed = "urban-4way-signal", sz.env_seconds, 0
     cases: dict[str, Callable[[], dict]] = {
@@ -329,7 +354,8 @@ def bench_drogon(sz: BenchSizes) -> BenchResult:
     """The env with DROGON predictions at 2 Hz replanning vs real time."""
     from envs.bev import DEFAULT_FRAME_SOURCE
 
-    mod = load_script("bench_env")
+    _one_thread_default()
+    mod = _module("env")
     sc, s = "urban-4way-signal", sz.drogon_seconds
     rows, details = [], {}
     for n in sz.drogon_threads:
@@ -366,7 +392,7 @@ def bench_drogon(sz: BenchSizes) -> BenchResult:
 
 def bench_ethucy(sz: BenchSizes) -> BenchResult:
     """ETH/UCY Const-Vel (best-of-20) reproduces the expected figures."""
-    mod = load_script("bench_ethucy")
+    mod = _module("ethucy")
     data = Path(os.environ.get("DROGON_ETHUCY", mod.DEFAULT_DATA))
     goal = (
         f"within {ETHUCY_TOL_M} m of {ETHUCY_CONST_VEL_M[0]} / {ETHUCY_CONST_VEL_M[1]} "

@@ -125,7 +125,7 @@ def run_demo(out: str | Path, config: DemoConfig | None = None) -> Path:
 
     ckpt = _checkpoint()
     predict_stage(out, data, cfg, rep, ckpt)
-    from envs.demo_stage import closed_loop_stage
+    from app.demo_stage import closed_loop_stage
 
     closed_loop_stage(out, cfg, rep, ckpt)
     rep.add(f"\n---\nTotal wall time {time.perf_counter() - t_all:.0f} s.\n")

@@ -13,7 +13,7 @@ pytestmark = [pytest.mark.sumo, pytest.mark.slow]
 def test_demo_writes_a_complete_report(tmp_path: Path):
     import torch
 
-    from envs.demo import DemoConfig, run_demo
+    from app.demo import DemoConfig, run_demo
 
     torch.set_num_threads(1)
     cfg = DemoConfig(
