@@ -56,6 +56,7 @@ def _repo_relative(spec: str | None) -> str | None:
         return None
     return str(spec).replace(str(ROOT) + "/", "")
 
+
 def run(cmd: list[str], logfile: Path, time_limit_s: float | None = None) -> None:
     """Run a command with its output in ``logfile``; raise on failure.
 

@@ -189,14 +189,25 @@ def suite_rows(*files: str, key: str = "table") -> list[dict]:
     )
 
 
+def frames_of(row: dict) -> str:
+    """What a suite row's predictor read (``frames``; results from before it was
+    recorded say so for a BEV predictor)."""
+    if "frames" in row:
+        return row["frames"]
+    return {"none": "-", "const-vel": "tracks", "oracle": "true futures"}.get(
+        row["predictor"], "not recorded"
+    )
+
+
 def suite_table(rows: list[dict], by_scenario: bool = False) -> str:
     """Closed-loop metrics, one row per (planner, predictor[, scenario])."""
-    header = ["planner", "predictor"] + (["scenario"] if by_scenario else [])
+    header = ["planner", "predictor", "frames"] + (["scenario"] if by_scenario else [])
     header += ["episodes", "collision", "at-fault", "progress", "completed"]
     header += ["time to goal s", "min TTC s (median)", "comfort", "score"]
     body = []
     for r in rows:
-        cells = [r["planner"], r["predictor"]] + ([r["scenario"]] if by_scenario else [])
+        cells = [r["planner"], r["predictor"], frames_of(r)]
+        cells += [r["scenario"]] if by_scenario else []
         cells += [f"{r['episodes']:.0f}", pct(r["collision"]), pct(r["at_fault_collision"])]
         cells += [num(r["route_progress"], 2), pct(r["route_completion"])]
         cells += [num(r.get("time_to_goal_s"), 1), num(r["min_ttc_s"], 2), pct(r["comfort"])]
@@ -629,14 +640,23 @@ def inference_decoders() -> str:
 def closed_loop_planners() -> str:
     """The reference planners over the three presets (``closed-loop --json``)."""
     rows = suite_rows("closed_loop_planners.json")
-    header = ["planner", "predictor", "episodes", "collision", "at-fault", "completed"]
-    header += ["comfortable", "red light", "stop sign", "blocking", "score", "driving score"]
+    header = ["planner", "predictor", "frames", "episodes", "collision", "at-fault"]
+    header += [
+        "completed",
+        "comfortable",
+        "red light",
+        "stop sign",
+        "blocking",
+        "score",
+        "driving score",
+    ]
     body = []
     for r in rows:
         body.append(
             [
                 r["planner"],
                 r["predictor"],
+                frames_of(r),
                 f"{r['episodes']:.0f}",
                 pct(r["collision"]),
                 pct(r["at_fault_collision"]),
@@ -649,7 +669,7 @@ def closed_loop_planners() -> str:
                 num(r.get("driving_score"), 3),
             ]
         )
-    return md_table(header, body, "ll" + "r" * 10) + (
+    return md_table(header, body, "lll" + "r" * 10) + (
         "\n\nInfractions are counts per episode ([closed_loop_metrics.md](closed_loop_metrics.md))."
     )
 

@@ -107,6 +107,11 @@ class DrogonEnvPredictor:
         self.seed = seed
         self._renderers: dict[str, object] = {}
 
+    @property
+    def frames(self) -> str:
+        """The BEV frame source it draws the model's input with."""
+        return self.bev_kind
+
     def check_env(self, env) -> None:
         """Refuse an env whose BEV settings differ from the model's.
 

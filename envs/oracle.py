@@ -43,6 +43,7 @@ class OraclePredictor:
     """SUMO's true futures (see the module docstring)."""
 
     name = "oracle"
+    frames = "true futures"
 
     def __init__(self) -> None:
         self.calls = 0

@@ -43,9 +43,15 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "d
 
 
 class EnvPredictor(Protocol):
-    """Anything that predicts the env's agents."""
+    """Anything that predicts the env's agents.
+
+    ``frames`` names what it reads of the env (the closed-loop tables show it):
+    ``tracks`` (the agents' past states), ``true futures``, or a BEV frame source
+    (``lidar``, ``analytic``).
+    """
 
     name: str
+    frames: str
 
     def predict(
         self, env, agent_ids: tuple[str, ...], num_samples: int, horizon_steps: int
@@ -57,6 +63,7 @@ class NoPredictor:
     """No predictions: every row invalid (planners fall back to their own assumption)."""
 
     name = "none"
+    frames = "-"
 
     def predict(self, env, agent_ids, num_samples, horizon_steps) -> WorldPrediction:
         return WorldPrediction.empty(tuple(agent_ids), num_samples, horizon_steps, env.sim.time_s)
@@ -67,6 +74,7 @@ class ConstVelEnvPredictor:
     (world frame: the local frame of the scene is the world itself)."""
 
     name = "const-vel"
+    frames = "tracks"
 
     def __init__(self, history_frames: int = 5) -> None:
         from drogon.predictor import ConstVelPredictor

@@ -59,7 +59,8 @@ def test_an_unknown_frame_source_is_refused(tiny_config):
 
 def test_the_adapter_defaults_to_lidar_frames(tiny_config, scene):
     pred = _tiny_predictor(tiny_config)
-    assert pred.bev_kind == "lidar"
+    assert pred.bev_kind == pred.frames == "lidar"  # what the suite's tables show
+    assert _tiny_predictor(tiny_config, bev="analytic").frames == "analytic"
     out = pred.predict(_env(scene), ("a", "b"), num_samples=3, horizon_steps=40)
     assert out.xy_m.shape == (2, 3, 40, 2) and out.valid.all()
     r = pred.renderer(_env(scene))

@@ -112,4 +112,4 @@ def test_suite_puts_n_planners_on_the_road(scenario_dir):
         ("prediction", "ego_2"),
     ]
     assert all(r["egos"] == 3 and r["red_light"] is not None for r in out["rows"])
-    assert "| prediction | const-vel | 3 |" in markdown_table(out["table"])
+    assert "| prediction | const-vel | tracks | 3 |" in markdown_table(out["table"])

@@ -51,7 +51,9 @@ def test_suite_runs_and_is_reproducible(scenario_dir, tmp_path):
     strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
     assert strip(a["rows"]) == strip(b["rows"])
     table = markdown_table(a["table"])
-    assert table.count("\n") == 3 and "| idm | none | 2 |" in table
+    assert table.count("\n") == 3 and "| idm | none | - | 2 |" in table
+    # the table says what each predictor read of the env
+    assert {r["predictor"]: r["frames"] for r in a["table"]} == {"none": "-", "const-vel": "tracks"}
     # Paired: both planners see the same episode seeds.
     seeds = {(r["planner"], r["episode"]): r["seed"] for r in a["rows"]}
     assert seeds[("idm", 0)] == seeds[("prediction", 0)]
