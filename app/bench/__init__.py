@@ -7,5 +7,6 @@
 * the measuring modules, each also a script (``python -m app.bench.lidar --help``, or
   its thin wrapper ``bench/bench_lidar.py``): :mod:`~app.bench.builds` (scenario
   builds), :mod:`~app.bench.record`, :mod:`~app.bench.generate`,
-  :mod:`~app.bench.lidar`, :mod:`~app.bench.env`, :mod:`~app.bench.ethucy`.
+  :mod:`~app.bench.lidar`, :mod:`~app.bench.inference` (DROGON latency),
+  :mod:`~app.bench.env`, :mod:`~app.bench.ethucy`.
 """

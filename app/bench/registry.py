@@ -5,20 +5,16 @@ function of one module of :mod:`app.bench` (imported on first use, so listing th
 benchmarks imports none of them) at the sizes of a :class:`BenchSizes` (:data:`FULL`
 for the README figures, :data:`QUICK` for a smoke test), and returns
 :class:`~app.bench.table.BenchRow` s with the baseline measured in the same run and
-the goal it is held to. The one script still outside the package,
-``bench/bench_inference.py``, is loaded by path from a source checkout
-(:func:`load_script`).
+the goal it is held to.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
-import importlib.util
 import logging
 import os
 import statistics
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,10 +27,7 @@ from app.bench.table import BenchRow, Goal
 log = logging.getLogger(__name__)
 
 ROOT = Path(__file__).resolve().parents[2]
-"""The source checkout this package sits in (``bench/``, ``checkpoints/``), if it is one."""
-
-BENCH_DIR = ROOT / "bench"
-"""Folder of the benchmark scripts that are not modules of the package (in the checkout)."""
+"""The source checkout this package sits in (``checkpoints/``), if it is one."""
 
 CHECKPOINT = ROOT / "checkpoints/drogon-small/model.safetensors"
 """The shipped DROGON checkpoint timed by the ``inference`` benchmark (random-init
@@ -56,35 +49,6 @@ ETHUCY_TOL_M = 0.01
 def _module(name: str) -> ModuleType:
     """The measuring module ``app.bench.<name>``."""
     return importlib.import_module(f"app.bench.{name}")
-
-
-def load_script(name: str) -> ModuleType:
-    """Import ``bench/<name>.py`` of the source checkout as a module (cached in
-    ``sys.modules``).
-
-    Raises:
-        FileNotFoundError: the script is not there (an installed package without the
-            source checkout's ``bench/`` folder).
-    """
-    key = f"drogon_sim_bench.{name}"
-    if key in sys.modules:
-        return sys.modules[key]
-    path = BENCH_DIR / f"{name}.py"
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"benchmark script {path} not found; `drogon-sim bench` runs from a source "
-            "checkout that has the bench/ folder"
-        )
-    spec = importlib.util.spec_from_file_location(key, path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[key] = module
-    try:
-        spec.loader.exec_module(module)
-    except BaseException:
-        del sys.modules[key]
-        raise
-    return module
 
 
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
@@ -242,7 +206,7 @@ def bench_lidar(sz: BenchSizes) -> BenchResult:
 
 def bench_inference(sz: BenchSizes) -> BenchResult:
     """DROGON latency for a scene, Stage 1 shared vs a per-agent loop."""
-    mod = load_script("bench_inference")
+    mod = _module("inference")
     ckpt = str(CHECKPOINT) if CHECKPOINT.is_file() else None
     rows, details = [], {"checkpoint": ckpt, "threads": {}}
     for i, n in enumerate(sz.inference_threads):

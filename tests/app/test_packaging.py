@@ -17,6 +17,7 @@ MEASURING = {
     "record": "measure_recording",
     "generate": "measure_generation",
     "lidar": "measure_step",
+    "inference": "make_predictor",
     "env": "measure_cases",
     "ethucy": "measure_ethucy",
 }
@@ -51,7 +52,8 @@ def test_benchmark_modules_are_in_the_package_and_import_without_side_effects():
     # Importing them (as the registry does) leaves the thread settings of the process alone.
     code = (
         "import os; os.environ.pop('OMP_NUM_THREADS', None); "
-        "import app.bench.lidar, app.bench.env; print(os.environ.get('OMP_NUM_THREADS'))"
+        "import app.bench.lidar, app.bench.env, app.bench.inference; "
+        "print(os.environ.get('OMP_NUM_THREADS'))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "None"
