@@ -42,6 +42,7 @@ from drogon.samples import CachedSamples, scenario_of
 from drogon.selection import select_samples
 from drogon.splits import SubsetSequence, split_indices
 from drogon.stages import freeze_stages, train_mode, trainable_parameters
+from scenarios.atomic import atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -246,9 +247,7 @@ def validate(model: Drogon, loader: DataLoader, device: torch.device, max_batche
 
 
 def _write_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(obj, indent=1, sort_keys=True))
 
 
 def train(
