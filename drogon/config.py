@@ -26,6 +26,8 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
+from scenarios.dictio import check_fields, check_keys
+
 LR_SCHEDULES = ("cosine", "step", "constant")
 """Learning-rate schedules after the linear warm-up (``DrogonConfig.lr_schedule``)."""
 
@@ -361,12 +363,10 @@ class DrogonConfig:
         return json.dumps(self.to_dict(), sort_keys=True)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> DrogonConfig:
-        """Build a config from a dict; unknown keys are rejected by name."""
-        fields = {f.name: f for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - set(fields))
-        if unknown:
-            raise ValueError(f"unknown DrogonConfig keys {unknown}; known: {sorted(fields)}")
+    def from_dict(cls, data: dict[str, Any], where: str | None = None) -> DrogonConfig:
+        """Build a config from a dict; unknown keys are rejected by name
+        (:func:`scenarios.dictio.check_fields`; ``where`` names where the dict came from)."""
+        fields = check_fields(cls, data, where=where)
         kwargs = {}
         for key, value in data.items():
             default = fields[key].default
@@ -466,18 +466,17 @@ def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
     Raises:
         ValueError: malformed item or unknown key (named).
     """
-    fields = {f.name: f for f in dataclasses.fields(DrogonConfig)}
-    out: dict[str, Any] = {}
+    raws: dict[str, str] = {}
     for item in items:
         if "=" not in item:
             raise ValueError(f"--set expects key=value, got {item!r}")
         key, raw = item.split("=", 1)
-        key = key.strip()
-        if key not in fields:
-            raise ValueError(f"unknown config key {key!r} in --set; known: {sorted(fields)}")
+        raws[key.strip()] = raw
+    check_keys(raws, (f.name for f in dataclasses.fields(DrogonConfig)), "config key(s)", "--set")
+    out: dict[str, Any] = {}
+    for key, raw in raws.items():
         try:
-            value = json.loads(raw)
+            out[key] = json.loads(raw)
         except json.JSONDecodeError:
-            value = raw
-        out[key] = value
+            out[key] = raw
     return out

@@ -77,7 +77,7 @@ def test_cli_errors_are_messages_not_tracebacks(tmp_path, npz_data):
     r = CliRunner().invoke(
         main, ["train", "--data", str(npz_data), "--out", str(tmp_path / "x"), "--set", "bogus=1"]
     )
-    assert r.exit_code == 2 and "unknown config key 'bogus'" in r.output
+    assert r.exit_code == 2 and "--set: unknown config key(s) ['bogus']; known: [" in r.output
     r = CliRunner().invoke(
         main, ["evaluate", "--predictor", "const-vel", "--data", str(tmp_path / "nowhere")]
     )

@@ -37,6 +37,8 @@ def test_round_trip_and_unknown_keys():
     assert DrogonConfig.from_json(cfg.to_json()) == cfg
     with pytest.raises(ValueError, match="unknown DrogonConfig keys \\['bogus'\\]"):
         DrogonConfig.from_dict({**cfg.to_dict(), "bogus": 1})
+    with pytest.raises(ValueError, match=r"^run/config.json: unknown DrogonConfig keys \['lrr'\]"):
+        DrogonConfig.from_dict({"lrr": 1}, where="run/config.json")
     with pytest.raises(ValueError, match="unknown config 'huge'"):
         make_config("huge")
     with pytest.raises(ValueError, match="unknown variant"):
@@ -49,7 +51,10 @@ def test_parse_overrides():
         "use_map": False,
         "name": "x",
     }
-    with pytest.raises(ValueError, match="unknown config key 'lrr'"):
+    with pytest.raises(
+        ValueError,
+        match=r"^--set: unknown config key\(s\) \['lrr'\] \(did you mean 'lr'\?\); known: \[",
+    ):
         parse_overrides(["lrr=1"])
     with pytest.raises(ValueError, match="key=value"):
         parse_overrides(["lr"])
