@@ -680,6 +680,56 @@ def closed_loop_planners_by_scenario() -> str:
     return suite_table(suite_rows("closed_loop_planners.json", key="by_scenario"), by_scenario=True)
 
 
+@renderer("bev_gap_open_loop", "bev_gap.json")
+def bev_gap_open_loop() -> str:
+    """ADE / FDE of the shipped checkpoint per frame source, and the frames' agreement
+    (``python bench/bev_gap.py --json``; the same tables as its ``--render``)."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    from bev_gap import markdown
+
+    return markdown(load("bev_gap.json")).rstrip("\n")
+
+
+BEV_GAP_SUITES = ("bev_gap_closed_loop_lidar.json", "bev_gap_closed_loop_analytic.json")
+"""``bench/bev_gap_suite.py --json`` once per frame source (same episodes and seeds)."""
+
+
+@renderer("bev_gap_closed_loop", *BEV_GAP_SUITES)
+def bev_gap_closed_loop() -> str:
+    """The DROGON suite row once per frame source: both presets, then each, with 95 % CIs."""
+    from envs.plots import wilson_interval
+
+    def ci(rate: float, n: float) -> str:
+        lo, hi = wilson_interval(rate * n, int(n))
+        return f"{pct(rate)} ({100 * lo:.0f}%-{100 * hi:.0f}%)"
+
+    header = ["frames", "planner + predictor", "scenario", "episodes", "collision (95 % CI)"]
+    header += ["at-fault", "progress", "completed (95 % CI)", "time to goal s"]
+    header += ["min TTC s (median)", "score"]
+    body = []
+    for f in BEV_GAP_SUITES:
+        d = load(f)
+        rows = [{**r, "scenario": "both"} for r in d["table"]] + d["by_scenario"]
+        for r in rows:
+            n = r["episodes"]
+            body.append(
+                [
+                    d["frames"],
+                    f"{r['planner']} + {r['predictor']}",
+                    r["scenario"],
+                    f"{n:.0f}",
+                    ci(r["collision"], n),
+                    pct(r["at_fault_collision"]),
+                    num(r["route_progress"], 2),
+                    ci(r["route_completion"], n),
+                    num(r.get("time_to_goal_s"), 1),
+                    num(r["min_ttc_s"], 2),
+                    num(r["score"], 3),
+                ]
+            )
+    return md_table(header, body, "lll" + "r" * 8)
+
+
 # ----------------------------------------------------------------------------- filling pages
 
 
