@@ -10,7 +10,14 @@ millisecond on it:
   :func:`envs.geometry.boxes_overlap` (the separating-axis test of one box
   against many), restricted to the boxes whose centres are close enough to touch;
 * :func:`project_on_path` = :func:`envs.planners.project_on_path` (points onto a
-  polyline: arc length, lateral distance, unit tangent).
+  polyline: arc length, lateral distance, unit tangent);
+* :func:`speed_profiles` and :func:`disc_hits` = their namesakes in
+  :mod:`envs.planners` (the prediction-aware planner's candidates and conflicts);
+* :func:`in_lane_leader` = the in-lane search of
+  :func:`envs.planners.leader_reference` (the IDM leader);
+* :func:`agent_table` and :func:`points_at` = the ``agents`` table and the route
+  points of :class:`envs.observations.Kinematics` (the rotations into the ego
+  frame stay in NumPy, so the values are the same to the bit).
 
 ``tests/envs/test_fastgeom.py`` checks each against its reference on random
 inputs. World or ego frame alike, metres, radians CCW from +x, float64. The
@@ -393,3 +400,175 @@ def disc_hits(
         np.ascontiguousarray(np.broadcast_to(margin_m, np.shape(a_r_m)), f).reshape(-1),
         int(soon_steps),
     )
+
+
+@numba.njit(cache=True)
+def _agent_table(xy, vel, yaw, length, width, cls, rows, ego_yaw, vul_a, vul_b, lo, hi, out):
+    # pragma: no cover - compiled
+    out[:] = 0.0
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        dyaw = yaw[i] - ego_yaw
+        out[r, 0] = 1.0
+        out[r, 1], out[r, 2] = xy[r, 0], xy[r, 1]
+        out[r, 3], out[r, 4] = vel[r, 0], vel[r, 1]
+        out[r, 5] = math.cos(dyaw)
+        out[r, 6] = math.sin(dyaw)
+        out[r, 7] = length[i]
+        out[r, 8] = width[i]
+        out[r, 9] = 1.0 if (cls[i] == vul_a or cls[i] == vul_b) else 0.0
+    for r in range(out.shape[0]):
+        for c in range(out.shape[1]):
+            out[r, c] = min(max(out[r, c], lo[r, c]), hi[r, c])
+
+
+def agent_table(
+    xy_local_m: np.ndarray,
+    velocity_local_mps: np.ndarray,
+    yaw_rad: np.ndarray,
+    length_m: np.ndarray,
+    width_m: np.ndarray,
+    agent_class: np.ndarray,
+    rows: np.ndarray,
+    ego_yaw_rad: float,
+    vulnerable: tuple[int, int],
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> np.ndarray:
+    """The ``agents`` table of :class:`envs.observations.Kinematics` in one pass.
+
+    Row r describes agent ``rows[r]``: present, x, y (``xy_local_m[r]``), vx, vy
+    (``velocity_local_mps[r]``), cos and sin of its heading relative to
+    ``ego_yaw_rad``, length, width, vulnerable (class in ``vulnerable``); the
+    remaining rows are 0; every entry is clipped to ``[lo, hi]``.
+
+    Args:
+        xy_local_m, velocity_local_mps: ``(R, 2)`` positions and velocities of the
+            listed agents, already in the ego frame.
+        yaw_rad, length_m, width_m, agent_class: ``(A,)`` of all agents.
+        rows: ``(R,)`` the listed agents' indices into those.
+        lo, hi: ``(N, 10)`` float32 bounds.
+
+    Returns:
+        ``(N, 10)`` float32.
+    """
+    f = np.float64
+    out = np.empty(lo.shape, np.float32)
+    _agent_table(
+        np.ascontiguousarray(xy_local_m, f).reshape(-1, 2),
+        np.ascontiguousarray(velocity_local_mps, f).reshape(-1, 2),
+        np.ascontiguousarray(yaw_rad, f).reshape(-1),
+        np.ascontiguousarray(length_m, f).reshape(-1),
+        np.ascontiguousarray(width_m, f).reshape(-1),
+        np.ascontiguousarray(agent_class, np.int64).reshape(-1),
+        np.ascontiguousarray(rows, np.int64).reshape(-1),
+        float(ego_yaw_rad),
+        int(vulnerable[0]),
+        int(vulnerable[1]),
+        lo,
+        hi,
+        out,
+    )
+    return out
+
+
+@numba.njit(cache=True)
+def _points_at(xy, s, s0, spacing, out):  # pragma: no cover - compiled
+    n_s = s.shape[0]
+    for j in range(out.shape[0]):
+        q = s0 + spacing * j
+        lo, hi = 0, n_s  # = searchsorted(s, q, side="right") - 1, clipped to a segment
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if q < s[mid]:
+                hi = mid
+            else:
+                lo = mid + 1
+        i = min(max(lo - 1, 0), n_s - 2)
+        u = (q - s[i]) / (s[i + 1] - s[i])
+        out[j, 0] = xy[i, 0] + u * (xy[i + 1, 0] - xy[i, 0])
+        out[j, 1] = xy[i, 1] + u * (xy[i + 1, 1] - xy[i, 1])
+
+
+def points_at(xy_m: np.ndarray, s_m: np.ndarray, s0_m: float, spacing_m: float, points: int):
+    """Compiled :meth:`envs.road.LanePath.point_at` at the arc lengths
+    ``s0_m + spacing_m * (0 .. points - 1)`` of the polyline ``xy_m`` with arc length
+    ``s_m`` (straight past the ends).
+
+    Returns:
+        ``(points, 2)`` float64.
+    """
+    out = np.empty((points, 2))
+    _points_at(
+        np.ascontiguousarray(xy_m, np.float64),
+        np.ascontiguousarray(s_m, np.float64),
+        float(s0_m),
+        float(spacing_m),
+        out,
+    )
+    return out
+
+
+@numba.njit(cache=True)
+def _leader(path, ag, ego_len, half_width, same_cos):  # pragma: no cover - compiled
+    m = path.shape[0]
+    s = np.empty(m)
+    s[0] = 0.0
+    for k in range(m - 1):  # = path_arclength
+        dx, dy = path[k + 1, 0] - path[k, 0], path[k + 1, 1] - path[k, 1]
+        s[k + 1] = s[k] + math.sqrt(dx * dx + dy * dy)
+    n = 0
+    for i in range(ag.shape[0]):
+        if ag[i, 0] > 0.5:
+            n += 1
+    rows = np.empty(n, np.int64)
+    xy = np.empty((n, 2))
+    n = 0
+    for i in range(ag.shape[0]):
+        if ag[i, 0] > 0.5:
+            rows[n] = i
+            xy[n, 0], xy[n, 1] = ag[i, 1], ag[i, 2]
+            n += 1
+    sa, lat, tan = _project(path, s, xy)
+    best, bj = math.inf, -1
+    for j in range(n):
+        i = rows[j]
+        along = float(ag[i, 5]) * tan[j, 0] + float(ag[i, 6]) * tan[j, 1]
+        if sa[j] > 0.0 and lat[j] < half_width and along > same_cos and sa[j] < s[m - 1]:
+            if sa[j] < best:
+                best, bj = sa[j], j
+    if bj < 0:
+        return -1, 0.0, 0.0, 0.0
+    i = rows[bj]
+    gap = sa[bj] - 0.5 * (ego_len + ag[i, 7])  # float32 sum, as the observation's
+    return i, gap, tan[bj, 0], tan[bj, 1]
+
+
+def in_lane_leader(
+    path: np.ndarray, agents: np.ndarray, ego_length_m: float, half_width_m: float, same_cos: float
+) -> tuple[int, float, np.ndarray]:
+    """The agent leading along ``path`` in the agents table of the kinematics
+    observation (:func:`envs.planners.leader` without the signal; see there): the
+    nearest present agent ahead whose centre projects onto the path within
+    ``half_width_m`` and whose heading follows it (cosine above ``same_cos``).
+
+    Args:
+        path: ``(M, 2)`` the route ahead, ego frame; agents: ``(N, 10)`` the table.
+        ego_length_m: the ego's length (a NumPy scalar keeps its precision).
+
+    Returns:
+        The leader's row (-1 if none), the gap bumper to bumper (m) and the path's
+        unit tangent ``(2,)`` at its projection.
+    """
+    # the gap's half-length sum in the observation's precision, as NumPy would
+    dt = np.result_type(np.asarray(ego_length_m).dtype, np.asarray(agents).dtype)
+    if dt not in (np.float32, np.float64):
+        dt = np.dtype(np.float64)
+    i, gap, tx, ty = _leader(
+        np.ascontiguousarray(path, np.float64),
+        np.ascontiguousarray(agents, dt),
+        dt.type(ego_length_m),
+        float(half_width_m),
+        float(same_cos),
+    )
+    return int(i), float(gap), np.array([tx, ty])

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from gymnasium import spaces
 
+from envs import fastgeom
 from envs.config import IntersectionConfig
 from envs.geometry import apply, local_from_world, rotate
 from envs.road import LanePath
@@ -208,26 +209,21 @@ class Kinematics(ObservationType):
             ],
             np.float32,
         )
-        tab = np.zeros((c.max_agents, len(AGENT_FEATURES)), np.float32)
-        k = len(observed)
-        if k:
-            tab[:k, 0] = 1.0
-            tab[:k, 1:3] = apply(t, agents.xy_m[observed])
-            tab[:k, 3:5] = rotate(t, agents.velocity_mps[observed])
-            dyaw = agents.yaw_rad[observed] - ego.yaw_rad
-            tab[:k, 5] = np.cos(dyaw)
-            tab[:k, 6] = np.sin(dyaw)
-            tab[:k, 7] = agents.length_m[observed]
-            tab[:k, 8] = agents.width_m[observed]
-            cls = agents.agent_class[observed]
-            tab[:k, 9] = (cls == VULNERABLE[0]) | (cls == VULNERABLE[1])
-        s = ego.s_m + c.path_spacing_m * np.arange(c.path_points)
-        path = apply(t, ego.path.point_at(s)).astype(np.float32)
+        # the agent rows in the ego frame (rotations in NumPy; the rest compiled)
+        xy = apply(t, agents.xy_m[observed])
+        vel = rotate(t, agents.velocity_mps[observed])
+        tab = fastgeom.agent_table(
+            xy, vel, agents.yaw_rad, agents.length_m, agents.width_m, agents.agent_class,
+            observed, ego.yaw_rad, VULNERABLE, self._agent_lo, self._agent_hi,
+        )  # fmt: skip
+        pts = fastgeom.points_at(  # = ego.path.point_at(s_m + spacing * arange), compiled
+            ego.path.xy_m, ego.path.s_m, ego.s_m, c.path_spacing_m, c.path_points
+        )
         p = self._path_reach_m
         return {
             "ego": np.clip(ego_vec, self._ego_lo, self._ego_hi),
-            "agents": np.clip(tab, self._agent_lo, self._agent_hi),
-            "path": np.clip(path, -p, p),
+            "agents": tab,
+            "path": np.clip(apply(t, pts).astype(np.float32), -p, p),
         }
 
 

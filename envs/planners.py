@@ -118,13 +118,32 @@ def leader(obs: dict) -> tuple[float | None, float]:
     """The nearest in-lane agent ahead along the path: (gap m bumper to bumper, speed
     along the path m/s); (None, 0) for a free road. A red/yellow signal is a standing
     leader at its stop line."""
+    ego, ag = obs["ego"], obs["agents"]
+    gap, v_lead = None, 0.0
+    # = the in-lane search of leader_reference, compiled
+    j, g, tan = fastgeom.in_lane_leader(
+        obs["path"], ag, ego[_E["length_m"]], LANE_HALF_WIDTH_M, SAME_DIRECTION_COS
+    )
+    if j >= 0:
+        gap = g
+        vel = ag[j, [_A["vx_mps"], _A["vy_mps"]]]
+        v_lead = float(max(np.dot(vel, tan), 0.0))
+    if ego[_E["signal_state"]] > 0.25:
+        g = float(ego[_E["signal_dist_m"]]) - 0.5 * float(ego[_E["length_m"]])
+        if g > -1.0 and (gap is None or g < gap):
+            gap, v_lead = max(g, 0.1), 0.0
+    return gap, v_lead
+
+
+def leader_reference(obs: dict) -> tuple[float | None, float]:
+    """NumPy reference of :func:`leader` (same result; the tests compare them)."""
     ego, ag, path = obs["ego"], obs["agents"], obs["path"].astype(np.float64)
     s = path_arclength(path)
     gap, v_lead = None, 0.0
     rows = np.flatnonzero(ag[:, _A["present"]] > 0.5)
     if rows.size:
         xy = ag[rows][:, [_A["x_m"], _A["y_m"]]].astype(np.float64)
-        sa, lat, tan = fastgeom.project_on_path(path, s, xy)  # = project_on_path, compiled
+        sa, lat, tan = project_on_path(path, s, xy)
         head = ag[rows][:, [_A["cos_h"], _A["sin_h"]]].astype(np.float64)
         along = np.einsum("ak,ak->a", head, tan)
         ok = (sa > 0.0) & (lat < LANE_HALF_WIDTH_M) & (along > SAME_DIRECTION_COS) & (sa < s[-1])

@@ -114,6 +114,8 @@ class PredictionObservation(gym.Wrapper):
         )
         self._n = n
         self._last: WorldPrediction | None = None
+        self._rows_key: tuple | None = None
+        self._rows_val: tuple[np.ndarray, np.ndarray] = (np.zeros(0, np.int64),) * 2
         self.replans = 0
 
     # ------------------------------------------------------------------ gym API
@@ -134,6 +136,20 @@ class PredictionObservation(gym.Wrapper):
             return True
         return now_s - self._last.time_s >= 1.0 / self.replan_hz - 1e-6
 
+    def _rows(self, pred: WorldPrediction, ids: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """Observation rows ``rr`` of the agents ``ids`` that ``pred`` holds a valid
+        prediction for, and their rows ``ii`` in ``pred`` (kept while neither changes)."""
+        key = self._rows_key
+        if key is not None and key[0] is pred and key[1] == ids:
+            return self._rows_val
+        row = {v: i for i, v in enumerate(pred.agent_ids)}
+        valid = pred.valid.tolist()
+        pairs = [(r, row[vid]) for r, vid in enumerate(ids) if vid in row and valid[row[vid]]]
+        rr = np.fromiter((a for a, _ in pairs), np.int64, len(pairs))
+        ii = np.fromiter((b for _, b in pairs), np.int64, len(pairs))
+        self._rows_key, self._rows_val = (pred, ids), (rr, ii)
+        return rr, ii
+
     def _augment(self, obs: dict, replan: bool = True) -> dict:
         u = self.env.unwrapped
         now = u.sim.time_s if u.sim is not None else 0.0
@@ -152,15 +168,8 @@ class PredictionObservation(gym.Wrapper):
         if pred is not None:
             age = max(now - pred.time_s, 0.0)
             shift = int(round(age / DT_S))
-            row = {v: i for i, v in enumerate(pred.agent_ids)}
-            pairs = [
-                (r, row[vid])
-                for r, vid in enumerate(ids[:n])
-                if vid in row and pred.valid[row[vid]]
-            ]
-            if pairs and shift < t:
-                rr = np.fromiter((a for a, _ in pairs), np.int64, len(pairs))
-                ii = np.fromiter((b for _, b in pairs), np.int64, len(pairs))
+            rr, ii = self._rows(pred, ids[:n])
+            if len(rr) and shift < t:
                 seg = pred.xy_m[ii, :, shift:]  # (M, K, T - shift, 2)
                 if self.frame == "ego":
                     seg = apply(u._last_view.local_from_world, seg)

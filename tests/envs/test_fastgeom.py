@@ -126,3 +126,87 @@ def test_disc_hits_equal_reference():
         hits += int(want[0].sum())
         soon += int(want[1].sum())
     assert hits > 50 and 0 < soon < hits
+
+
+def _kinematics_obs(rng: np.random.Generator) -> dict:
+    """A random kinematics observation: a bent path ahead and agents around it."""
+    from envs.observations import AGENT_FEATURES, EGO_FEATURES
+
+    n = 16
+    bend = float(rng.uniform(-0.06, 0.06))
+    s = 2.5 * np.arange(32)
+    path = np.stack([np.sin(bend * s) / bend, (1 - np.cos(bend * s)) / bend], -1)
+    ag = np.zeros((n, len(AGENT_FEATURES)), np.float32)
+    k = int(rng.integers(0, n + 1))
+    near = path[rng.integers(0, 32, k)] + rng.normal(0.0, 2.0, (k, 2))
+    yaw = rng.uniform(-math.pi, math.pi, k)
+    yaw[: k // 2] = rng.normal(0.0, 0.3, k // 2)  # half of them drive along
+    v = rng.uniform(0, 12, k)
+    ag[:k, 0] = rng.random(k) < 0.9
+    ag[:k, 1:3] = near
+    ag[:k, 3], ag[:k, 4] = v * np.cos(yaw), v * np.sin(yaw)
+    ag[:k, 5], ag[:k, 6] = np.cos(yaw), np.sin(yaw)
+    ag[:k, 7], ag[:k, 8] = rng.uniform(0.5, 12, k), rng.uniform(0.5, 2.6, k)
+    ego = np.zeros(len(EGO_FEATURES), np.float32)
+    ego[EGO_FEATURES.index("length_m")] = rng.uniform(3.5, 5.5)
+    ego[EGO_FEATURES.index("signal_state")] = rng.choice([0.0, 0.5, 1.0])
+    ego[EGO_FEATURES.index("signal_dist_m")] = rng.uniform(0, 60)
+    return {"ego": ego, "agents": ag, "path": path.astype(np.float32)}
+
+
+def test_leader_equals_reference():
+    from envs.planners import leader, leader_reference
+
+    rng = np.random.default_rng(5)
+    found = 0
+    for trial in range(600):
+        obs = _kinematics_obs(rng)
+        ref = leader_reference(obs)
+        assert leader(obs) == ref, trial
+        found += ref[0] is not None
+    assert found > 100
+
+
+def test_agent_table_and_points_at_equal_reference():
+    from envs.geometry import apply, local_from_world, rotate
+    from envs.road import LanePath
+    from envs.traffic import VULNERABLE
+
+    rng = np.random.default_rng(6)
+    lo = np.tile(np.array([0, -60, -60, -70, -70, -1, -1, 0, 0, 0], np.float32), (16, 1))
+    hi = np.tile(np.array([1, 60, 60, 70, 70, 1, 1, 25, 5, 1], np.float32), (16, 1))
+    for trial in range(300):
+        a = _scene(rng, int(rng.integers(0, 30)), 80.0)
+        cls = rng.integers(0, 4, len(a["xy"]))
+        rows = rng.permutation(len(a["xy"]))[: int(rng.integers(0, 17))]
+        t = local_from_world(*rng.uniform(-50, 50, 2), float(rng.uniform(-4, 4)))
+        ego_yaw = float(rng.uniform(-4, 4))
+        vel = a["v"][:, None] * np.stack([np.cos(a["yaw"]), np.sin(a["yaw"])], -1)
+        ref = np.zeros((16, 10), np.float32)
+        k = len(rows)
+        ref[:k, 0] = 1.0
+        ref[:k, 1:3] = apply(t, a["xy"][rows])
+        ref[:k, 3:5] = rotate(t, vel[rows])
+        ref[:k, 5], ref[:k, 6] = np.cos(a["yaw"][rows] - ego_yaw), np.sin(a["yaw"][rows] - ego_yaw)
+        ref[:k, 7], ref[:k, 8] = a["length"][rows], a["width"][rows]
+        ref[:k, 9] = (cls[rows] == VULNERABLE[0]) | (cls[rows] == VULNERABLE[1])
+        fast = fastgeom.agent_table(
+            apply(t, a["xy"][rows]), rotate(t, vel[rows]), a["yaw"], a["length"], a["width"],
+            cls, rows, ego_yaw, VULNERABLE, lo, hi,
+        )  # fmt: skip
+        np.testing.assert_array_equal(fast, np.clip(ref, lo, hi), err_msg=f"trial {trial}")
+        path = LanePath.from_points(np.cumsum(rng.uniform(-3, 6, (int(rng.integers(2, 9)), 2)), 0))
+        s0, step = float(rng.uniform(-10, path.length_m + 10)), float(rng.uniform(0.5, 3))
+        np.testing.assert_array_equal(
+            fastgeom.points_at(path.xy_m, path.s_m, s0, step, 32),
+            path.point_at(s0 + step * np.arange(32)),
+        )
+
+
+def test_leader_equals_reference_in_float64():
+    from envs.planners import leader, leader_reference
+
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        obs = {k: v.astype(np.float64) for k, v in _kinematics_obs(rng).items()}
+        assert leader(obs) == leader_reference(obs), trial
