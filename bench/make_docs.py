@@ -432,8 +432,16 @@ def bench() -> str:
         "goal",
         "met",
     ]
+    when: dict[str, list[str]] = {}
+    for name, t in b.get("created_by_bench", dict.fromkeys(b["wall_s"], b["created"])).items():
+        when.setdefault(t, []).append(name)
+    created = (
+        b["created"]
+        if len(when) == 1
+        else "; ".join(f"{', '.join(names)} {t}" for t, names in sorted(when.items()))
+    )
     caption = (
-        f"\n\n`drogon-sim bench` ({b['sizes']} sizes), {b['created']}: {m['cpu']}, {m['cores']} cores, "
+        f"\n\n`drogon-sim bench` ({b['sizes']} sizes), {created}: {m['cpu']}, {m['cores']} cores, "
         f"Python {m['python']}, torch {m['torch']}; {num(b['total_wall_s'])} s in all. Ratio: value / "
         "baseline, except for latency, where it is baseline / value (the speed-up)."
     )

@@ -19,7 +19,7 @@ import click
 
 from app.bench.registry import BENCHMARKS, BenchReport, resolve_names
 from app.bench.sizes import FULL, QUICK
-from app.bench.table import format_markdown
+from app.bench.table import BenchRow, format_markdown
 from scenarios.atomic import atomic_write_text
 
 
@@ -61,6 +61,43 @@ def report_markdown(report: BenchReport, machine: dict, created: str, total_s: f
     return head + "\n" + format_markdown(report.rows) + notes + f"\nWall time: {walls}.\n"
 
 
+def merge_results(old: dict, new: dict) -> dict:
+    """``new``'s benchmarks replace theirs in ``old``; the others are kept as they were.
+
+    Rows stay in table order (the registry's), each benchmark's measurement time is in
+    ``created_by_bench`` (an ``old`` without it counts its ``created`` for all its rows),
+    and ``total_wall_s`` is the sum of the kept and new benchmarks' wall times.
+    """
+    ran = set(new["wall_s"])
+    by_bench: dict[str, list[dict]] = {}
+    for r in old["rows"]:
+        if r["bench"] not in ran:
+            by_bench.setdefault(r["bench"], []).append(r)
+    for r in new["rows"]:
+        by_bench.setdefault(r["bench"], []).append(r)
+    order = {name: i for i, name in enumerate(BENCHMARKS)}
+    rows = [
+        r for b in sorted(by_bench, key=lambda b: order.get(b, len(order))) for r in by_bench[b]
+    ]
+
+    def keep(key: str) -> dict:
+        return {**{k: v for k, v in old.get(key, {}).items() if k not in ran}, **new[key]}
+
+    created = {k: old["created"] for k in old.get("wall_s", {})}
+    created.update(old.get("created_by_bench", {}))
+    created = {k: v for k, v in created.items() if k not in ran}
+    wall = keep("wall_s")
+    return {
+        **new,
+        "created_by_bench": {**created, **new["created_by_bench"]},
+        "total_wall_s": float(sum(wall.values())),
+        "wall_s": wall,
+        "rows": rows,
+        "details": keep("details"),
+        "errors": keep("errors"),
+    }
+
+
 def _write_atomic(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, text)
@@ -87,11 +124,27 @@ def _write_atomic(path: Path, text: str) -> None:
     metavar="NAME[,NAME]",
     help=f"Run only these benchmarks (repeatable or comma-separated): {', '.join(BENCHMARKS)}.",
 )
+@click.option(
+    "--update",
+    is_flag=True,
+    help="With --json FILE that exists: replace only the rows of the benchmarks run now "
+    "and keep the others (each benchmark's measurement time is recorded).",
+)
 @click.option("--list", "list_only", is_flag=True, help="List the benchmarks and exit.")
 def bench(
-    out: Path | None, json_path: Path | None, quick: bool, only: tuple[str, ...], list_only: bool
+    out: Path | None,
+    json_path: Path | None,
+    quick: bool,
+    only: tuple[str, ...],
+    update: bool,
+    list_only: bool,
 ) -> None:
-    """Run every benchmark and write one table with baselines and goals."""
+    """Run every benchmark and write one table with baselines and goals.
+
+    Example: drogon-sim bench --only inference,drogon --json bench/results/bench.json --update
+    """
+    if update and json_path is None:
+        raise click.UsageError("--update needs --json FILE (the results to update)")
     if list_only:
         for name, fn in BENCHMARKS.items():
             click.echo(f"{name:<10} {(fn.__doc__ or '').strip()}")
@@ -103,26 +156,45 @@ def bench(
     from app.bench.registry import run_benchmarks
 
     sizes = QUICK if quick else FULL
+    previous = None
+    if update and json_path.exists():
+        previous = json.loads(json_path.read_text())
+        if previous.get("sizes") != sizes.name:
+            raise click.UsageError(
+                f"--update: {json_path} holds {previous.get('sizes')} sizes, this run "
+                f"{sizes.name}; rows of different sizes are not mixed"
+            )
     created = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     t0 = time.perf_counter()
     report = run_benchmarks(names, sizes)
     total = time.perf_counter() - t0
     machine = _machine()
+    payload = {
+        "created": created,
+        "created_by_bench": dict.fromkeys(report.wall_s, created),
+        "sizes": sizes.name,
+        "machine": machine,
+        "total_wall_s": total,
+        "wall_s": report.wall_s,
+        "rows": [r.to_dict() for r in report.rows],
+        "details": report.details,
+        "errors": report.errors,
+    }
+    if previous is not None:
+        payload = merge_results(previous, payload)
+        report = BenchReport(
+            sizes,
+            [BenchRow.from_dict(r) for r in payload["rows"]],
+            payload["details"],
+            payload["wall_s"],
+            payload["errors"],
+        )
+        total = payload["total_wall_s"]
     text = report_markdown(report, machine, created, total)
     click.echo(text)
     if out is not None:
         _write_atomic(out, text)
     if json_path is not None:
-        payload = {
-            "created": created,
-            "sizes": sizes.name,
-            "machine": machine,
-            "total_wall_s": total,
-            "wall_s": report.wall_s,
-            "rows": [r.to_dict() for r in report.rows],
-            "details": report.details,
-            "errors": report.errors,
-        }
         _write_atomic(json_path, json.dumps(payload, indent=1, default=str))
     if report.errors:
         raise click.ClickException(

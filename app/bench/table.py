@@ -110,6 +110,15 @@ class BenchRow:
             return False
         return None if any(c is None for c in checks) else True
 
+    @classmethod
+    def from_dict(cls, d: dict) -> BenchRow:
+        """The row :meth:`to_dict` wrote (``met`` is recomputed from the goals)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        kw = {k: v for k, v in d.items() if k in names}
+        kw["goals"] = tuple(Goal(**g) for g in d.get("goals", ()))
+        kw["runs"] = tuple(d.get("runs", ()))
+        return cls(**kw)
+
     def to_dict(self) -> dict:
         """JSON-able form, with ``met`` added."""
         d = dataclasses.asdict(self)

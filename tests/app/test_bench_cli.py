@@ -131,6 +131,30 @@ def test_quick_only_two_benchmarks(tmp_path) -> None:
     assert body[1][4] == f"{inf['ratio']:.2f}x"
 
 
+@pytest.mark.sumo
+def test_update_replaces_only_the_benchmarks_run_now(tmp_path) -> None:
+    md, js = tmp_path / "bench.md", tmp_path / "bench.json"
+    run = lambda *a: CliRunner().invoke(main, ["bench", "--quick", *a])  # noqa: E731
+    assert run("--only", "inference,scenarios", "--json", str(js)).exit_code == 0
+    first = json.loads(js.read_text())
+    r = run("--only", "scenarios", "--json", str(js), "--update", "--out", str(md))
+    assert r.exit_code == 0, r.output
+    data = json.loads(js.read_text())
+    # table order kept; the inference row and its details are the first run's
+    assert [row["bench"] for row in data["rows"]] == ["scenarios", "inference"]
+    assert data["rows"][1] == first["rows"][1]
+    assert data["details"]["inference"] == first["details"]["inference"]
+    assert set(data["created_by_bench"]) == {"scenarios", "inference"}
+    assert data["total_wall_s"] == pytest.approx(sum(data["wall_s"].values()))
+    assert [c[0] for c in _table_lines(md.read_text())[1:]] == ["scenarios", "inference"]
+    # bad input: nothing to update, or rows of other sizes
+    assert "--update needs --json" in run("--only", "scenarios", "--update").output
+    js.write_text(json.dumps({**first, "sizes": "full"}))
+    r = run("--only", "scenarios", "--json", str(js), "--update")
+    assert r.exit_code == 2 and "rows of different sizes are not mixed" in r.output
+    assert json.loads(js.read_text())["sizes"] == "full"  # left as it was
+
+
 def run_quick_bench(tmp_path) -> tuple[dict, str]:
     """``drogon-sim bench --quick``: (the JSON, the printed output)."""
     js = tmp_path / "bench.json"
