@@ -54,27 +54,45 @@ class AgentBook:
 
     def __init__(self) -> None:
         self.static: dict[str, AgentStatic] = {}
+        self._rows_key: tuple | None = None
+        self._rows_val: tuple = ()
 
     def update(self, frame: FrameState) -> None:
         for st in frame.departed:
             self.static[st.agent_id] = st
+            self._rows_key = None
+
+    def _rows(self, ids_all: tuple[str, ...], exclude: str) -> tuple:
+        """Rows of ``ids_all`` kept (known, not ``exclude``), their ids, sizes and
+        classes; kept while the ids and the book are unchanged."""
+        key = (ids_all, exclude, len(self.static))
+        if key != self._rows_key:
+            idx = [i for i, v in enumerate(ids_all) if v != exclude and v in self.static]
+            ids = tuple(ids_all[i] for i in idx)
+            size = np.array([self.static[v].size_m for v in ids], np.float64).reshape(-1, 3)
+            cls = np.array([self.static[v].agent_class for v in ids], np.int64)
+            for a in (size, cls):
+                a.setflags(write=False)  # shared by the frames of these ids
+            whole = len(idx) == len(ids_all)
+            self._rows_key = key
+            self._rows_val = (np.array(idx, np.int64), ids, size, cls, whole)
+        return self._rows_val
 
     def frame(self, f: FrameState, exclude: str) -> AgentFrame:
         """The agents of ``f`` except ``exclude`` (the ego)."""
-        idx = [i for i, v in enumerate(f.ids) if v != exclude and v in self.static]
-        ids = tuple(f.ids[i] for i in idx)
-        size = np.array([self.static[v].size_m for v in ids], np.float64).reshape(-1, 3)
+        idx, ids, size, cls, whole = self._rows(f.ids, exclude)
+        n = len(ids)
         return AgentFrame(
             time_s=f.time_s,
             ids=ids,
-            xy_m=f.xyz_m[idx, :2] if idx else np.zeros((0, 2)),
-            yaw_rad=f.yaw_rad[idx] if idx else np.zeros(0),
-            speed_mps=f.speed_mps[idx] if idx else np.zeros(0),
+            xy_m=f.xyz_m[idx, :2] if n else np.zeros((0, 2)),
+            yaw_rad=f.yaw_rad[idx] if n else np.zeros(0),
+            speed_mps=f.speed_mps[idx] if n else np.zeros(0),
             length_m=size[:, 0],
             width_m=size[:, 1],
             height_m=size[:, 2],
-            agent_class=np.array([self.static[v].agent_class for v in ids], np.int64),
-            road_ids=tuple(f.road_ids[i] for i in idx),
+            agent_class=cls,
+            road_ids=f.road_ids if whole else tuple(f.road_ids[i] for i in idx),
         )
 
 

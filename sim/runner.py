@@ -132,6 +132,8 @@ class SumoSimulation:
     _static: dict[str, AgentStatic] = field(default_factory=dict, init=False, repr=False)
     _order: dict[str, int] = field(default_factory=dict, init=False, repr=False)
     _counter: int = field(default=0, init=False, repr=False)
+    _rows_key: tuple | None = field(default=None, init=False, repr=False)
+    _rows_val: tuple = field(default=(), init=False, repr=False)
 
     # ------------------------------------------------------------------ life cycle
     def start(self) -> SumoSimulation:
@@ -260,6 +262,7 @@ class SumoSimulation:
         self._static[vid] = static
         self._order[vid] = self._counter
         self._counter += 1
+        self._rows_key = None
         return static
 
     def step(self) -> FrameState:
@@ -294,28 +297,36 @@ class SumoSimulation:
             res = {**res, **pres}
         # A teleporting vehicle (time-to-teleport) is off the road and reports invalid
         # 2-value positions: leave it out of the frame until it is back.
-        ids = sorted(
-            (v for v in res if len(res[v].get(tc.VAR_POSITION3D, ())) == 3),
-            key=self._order.__getitem__,
-        )
+        p3, ang, spd, road = tc.VAR_POSITION3D, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ROAD_ID
+        off = tuple(v for v, r in res.items() if len(r.get(p3, ())) != 3)
+        key = (tuple(res), off)
+        if key == self._rows_key:  # the same agents as the last step: same order and sizes
+            ids, half = self._rows_val
+        else:
+            gone = set(off)
+            ids = tuple(sorted((v for v in res if v not in gone), key=self._order.__getitem__))
+            half = 0.5 * np.fromiter((self._static[v].size_m[0] for v in ids), np.float64, len(ids))
+            self._rows_key, self._rows_val = key, (ids, half)
         n = len(ids)
         rows = [res[v] for v in ids]
-        p3, ang, spd, road = tc.VAR_POSITION3D, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ROAD_ID
-        xyz = np.array([r[p3] for r in rows], dtype=np.float64).reshape(n, 3)
-        angle = np.fromiter((r[ang] for r in rows), np.float64, n)
-        speed = np.fromiter((r[spd] for r in rows), np.float64, n)
+        # x, y, z, angle, speed of every agent in one conversion
+        vals = np.array([r[p3] + (r[ang], r[spd]) for r in rows], np.float64).reshape(n, 5)
+        xyz = np.ascontiguousarray(vals[:, :3])
+        angle = np.ascontiguousarray(vals[:, 3])
+        speed = np.ascontiguousarray(vals[:, 4])
         roads = [r[road] for r in rows]
         yaw = np.asarray(yaw_from_sumo_angle(angle), dtype=np.float64)
         if n:
-            half = 0.5 * np.fromiter((self._static[v].size_m[0] for v in ids), np.float64, n)
             xyz[:, 0] -= half * np.cos(yaw)  # front bumper -> centre (see sim.conventions)
             xyz[:, 1] -= half * np.sin(yaw)
         for vid in arrived:
             self._static.pop(vid, None)
             self._order.pop(vid, None)
+        if arrived:
+            self._rows_key = None
         return FrameState(
             time_s=float(api.simulation.getTime()),
-            ids=tuple(ids),
+            ids=ids,
             xyz_m=xyz,
             yaw_rad=yaw,
             speed_mps=speed,
@@ -357,6 +368,7 @@ class SumoSimulation:
     def load_state(self, path: str | os.PathLike) -> None:
         """Restore a saved state (agents keep their subscriptions and constants)."""
         self.api.simulation.loadState(str(path))
+        self._rows_key = None
         tc = self._tc
         for vid, st in self._static.items():
             dom = self.api.person if st.is_person else self.api.vehicle
@@ -377,6 +389,7 @@ class SumoSimulation:
         api = self.api
         if until_s <= self.time_s + 1e-9:
             return
+        self._rows_key = None
         try:
             api.simulationStep(float(until_s))
         except Exception as exc:
@@ -409,3 +422,4 @@ class SumoSimulation:
 
     def restore_bookkeeping(self, book: tuple[dict, dict, int]) -> None:
         self._static, self._order, self._counter = dict(book[0]), dict(book[1]), book[2]
+        self._rows_key = None
