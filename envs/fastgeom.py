@@ -12,7 +12,13 @@ millisecond on it:
 * :func:`project_on_path` = :func:`envs.planners.project_on_path` (points onto a
   polyline: arc length, lateral distance, unit tangent);
 * :func:`speed_profiles` and :func:`disc_hits` = their namesakes in
-  :mod:`envs.planners` (the prediction-aware planner's candidates and conflicts);
+  :mod:`envs.planners` (the prediction-aware planner's candidates and conflicts;
+  :func:`disc_hits` tests the nine disc pairs of a step only where the two bodies'
+  centres are near enough for any pair to touch);
+* :func:`ego_poses` = :func:`envs.planners.along_path` at the candidates' arc
+  lengths and a little further on (centres and unit headings);
+* :func:`curve_speed` = the allowed speed of
+  :func:`envs.planners.curve_speed_accel_reference`;
 * :func:`in_lane_leader` = the in-lane search of
   :func:`envs.planners.leader_reference` (the IDM leader);
 * :func:`agent_table` and :func:`points_at` = the ``agents`` table and the route
@@ -327,9 +333,21 @@ def _disc_hits(
     hit = np.zeros((c_n, n, k_n), np.bool_)
     hit_soon = np.zeros((c_n, n, k_n), np.bool_)
     third = 1.0 / 3.0
+    e_disc = np.empty((c_n, t_n, 3, 2))  # the ego's three discs per candidate and step
+    for c in range(c_n):
+        for t in range(t_n):
+            for je in range(3):
+                off = e_len * (je - 1) * third
+                e_disc[c, t, je, 0] = e_xy[c, t, 0] + off * e_dir[c, t, 0]
+                e_disc[c, t, je, 1] = e_xy[c, t, 1] + off * e_dir[c, t, 1]
     a_disc = np.empty((t_n, 3, 2))
     for i in range(n):
         lim = (a_r[i] + e_r + margin[i]) ** 2
+        # Disc centres lie within L/3 of their body's centre (directions of unit length,
+        # up to float32 rounding): bodies whose centres are farther apart than
+        # ``reach`` cannot have a pair of discs within the limit.
+        reach = math.sqrt(lim) + (a_len[i] + e_len) * third * 1.001 + 1e-6
+        reach2 = reach * reach
         for k in range(k_n):
             # the agent's three discs along its direction of travel at every step
             px, py = pos0[i, 0], pos0[i, 1]
@@ -348,11 +366,12 @@ def _disc_hits(
                 px, py = fx, fy
             for c in range(c_n):
                 for t in range(t_n):
+                    cx, cy = fut[i, k, t, 0] - e_xy[c, t, 0], fut[i, k, t, 1] - e_xy[c, t, 1]
+                    if cx * cx + cy * cy > reach2:
+                        continue
                     found = False
                     for je in range(3):
-                        off = e_len * (je - 1) * third
-                        ex = e_xy[c, t, 0] + off * e_dir[c, t, 0]
-                        ey = e_xy[c, t, 1] + off * e_dir[c, t, 1]
+                        ex, ey = e_disc[c, t, je, 0], e_disc[c, t, je, 1]
                         for ja in range(3):
                             ddx, ddy = a_disc[t, ja, 0] - ex, a_disc[t, ja, 1] - ey
                             if ddx * ddx + ddy * ddy < lim:
@@ -572,3 +591,132 @@ def in_lane_leader(
         float(same_cos),
     )
     return int(i), float(gap), np.array([tx, ty])
+
+
+@numba.njit(cache=True)
+def _curve_speed(path, heading, max_lat, max_yaw, c2):  # pragma: no cover - compiled
+    m = path.shape[0] - 1
+    head, seg = np.empty(m), np.empty(m)
+    n = 0
+    for k in range(m):
+        g = math.hypot(path[k + 1, 0] - path[k, 0], path[k + 1, 1] - path[k, 1])
+        if g > 1e-6:
+            head[n], seg[n] = heading[k], g
+            n += 1
+    if n < 3:
+        return math.inf
+    h = np.empty(n)  # headings, unwrapped as np.unwrap does
+    h[0] = head[0]
+    prev, corr = h[0], 0.0
+    for i in range(1, n):
+        a = head[i]
+        dd = a - prev
+        ddmod = (dd - (-math.pi)) % _TWO_PI + (-math.pi)
+        if ddmod == -math.pi and dd > 0:
+            ddmod = math.pi
+        pc = ddmod - dd
+        if abs(dd) < math.pi:
+            pc = 0.0
+        corr += pc
+        h[i] = a + corr
+        prev = a
+    s_mid = np.empty(n)
+    acc = 0.0
+    for i in range(n):
+        acc += seg[i]
+        s_mid[i] = acc - 0.5 * seg[i]
+    v_allow = math.inf
+    for i in range(n - 1):
+        kappa = max(abs(h[i + 1] - h[i]) / max(s_mid[i + 1] - s_mid[i], 1e-6), 1e-9)
+        v_c = min(math.sqrt(max_lat / kappa), max_yaw / kappa)
+        v_allow = min(v_allow, math.sqrt(v_c * v_c + c2 * max(s_mid[i], 0.0)))
+    return v_allow
+
+
+def curve_speed(
+    path: np.ndarray,
+    max_lat_accel_mps2: float,
+    max_yaw_rate_radps: float,
+    decel_mps2: float,
+) -> float:
+    """The highest speed (m/s) from which the ego can still slow, at ``decel_mps2``,
+    to every point's curve speed on ``path`` (the ``v_allow`` of
+    :func:`envs.planners.curve_speed_accel_reference`; +inf with fewer than three
+    segments).
+
+    Args:
+        path: ``(M, 2)`` polyline ahead, starting at the ego.
+    """
+    path = np.ascontiguousarray(path, np.float64)
+    d = np.diff(path, axis=0)
+    return float(
+        _curve_speed(
+            path,
+            np.arctan2(d[:, 1], d[:, 0]),  # NumPy's arctan2 (numba's differs in the last bit)
+            float(max_lat_accel_mps2),
+            float(max_yaw_rate_radps),
+            2.0 * float(decel_mps2),
+        )
+    )
+
+
+@numba.njit(cache=True)
+def _along(path, s, q):  # pragma: no cover - compiled
+    """= envs.planners.along_path for one arc length: (x, y)."""
+    n_s = s.shape[0]
+    lo, hi = 0, n_s  # searchsorted(s, q, side="right")
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if q < s[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    i = min(max(lo - 1, 0), n_s - 2)
+    seg = max(s[i + 1] - s[i], 1e-9)
+    u = (q - s[i]) / seg
+    return (
+        path[i, 0] + u * (path[i + 1, 0] - path[i, 0]),
+        path[i, 1] + u * (path[i + 1, 1] - path[i, 1]),
+    )
+
+
+@numba.njit(cache=True)
+def _ego_poses(path, st, lookahead):  # pragma: no cover - compiled
+    m = path.shape[0]
+    s = np.empty(m)
+    s[0] = 0.0
+    for k in range(m - 1):  # = path_arclength
+        dx, dy = path[k + 1, 0] - path[k, 0], path[k + 1, 1] - path[k, 1]
+        s[k + 1] = s[k] + math.sqrt(dx * dx + dy * dy)
+    c_n, t_n = st.shape
+    xy = np.empty((c_n, t_n, 2))
+    direction = np.empty((c_n, t_n, 2))
+    for c in range(c_n):
+        for t in range(t_n):
+            x, y = _along(path, s, st[c, t])
+            nx, ny = _along(path, s, st[c, t] + lookahead)
+            dx, dy = nx - x, ny - y
+            nrm = max(math.sqrt(dx * dx + dy * dy), 1e-9)
+            xy[c, t, 0], xy[c, t, 1] = x, y
+            direction[c, t, 0], direction[c, t, 1] = dx / nrm, dy / nrm
+    return xy, direction
+
+
+def ego_poses(
+    path: np.ndarray, s_m: np.ndarray, lookahead_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Centres and unit headings of the ego at arc lengths ``s_m`` along ``path``
+    (:func:`envs.planners.along_path` at ``s_m`` and, for the heading, at
+    ``s_m + lookahead_m``; straight past the path's end).
+
+    Args:
+        path: ``(M, 2)`` polyline; s_m: ``(C, T)`` arc lengths.
+
+    Returns:
+        ``(C, T, 2)`` centres and ``(C, T, 2)`` unit directions.
+    """
+    return _ego_poses(
+        np.ascontiguousarray(path, np.float64),
+        np.ascontiguousarray(s_m, np.float64).reshape(np.shape(s_m)[0], -1),
+        float(lookahead_m),
+    )

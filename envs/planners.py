@@ -352,6 +352,14 @@ def curve_speed_accel(obs: dict, v: float, p: PredictionPlannerParams) -> float:
     and is steered towards the lowest such speed with a time constant ``curve_tau_s``:
     ``min_i (sqrt(v_i^2 + 2 b d_i) - v) / tau``; +inf when no bend binds.
     """
+    v_allow = fastgeom.curve_speed(  # = curve_speed_accel_reference's, compiled
+        obs["path"], p.max_lat_accel_mps2, p.max_yaw_rate_radps, p.curve_decel_mps2
+    )
+    return (v_allow - v) / p.curve_tau_s if v_allow < v + 2.0 else math.inf
+
+
+def curve_speed_accel_reference(obs: dict, v: float, p: PredictionPlannerParams) -> float:
+    """NumPy reference of :func:`curve_speed_accel` (same result; the tests compare them)."""
     path = obs["path"].astype(np.float64)
     d = np.diff(path, axis=0)
     seg = np.hypot(d[:, 0], d[:, 1])
@@ -516,8 +524,6 @@ class PredictionAwarePlanner(Planner):
                 "the prediction planner needs predictions: wrap the env in PredictionObservation"
             )
         ego = obs["ego"]
-        path = obs["path"].astype(np.float64)
-        s_path = path_arclength(path)
         t_n = min(p.horizon_steps, obs["pred_xy"].shape[2])
         accs = np.asarray(p.emergency_accels_mps2 if emergency else p.accels_mps2, np.float64)
         risks = dict.fromkeys((float(a) for a in accs), 0.0)
@@ -531,11 +537,9 @@ class PredictionAwarePlanner(Planner):
         st = fastgeom.speed_profiles(  # (C, T); = speed_profiles, compiled
             v, a0, accs, p.jerk_down_mps3, p.jerk_up_mps3, not emergency, v_max, t_n, 0.1
         )
-        e_xy = along_path(path, s_path, st)  # (C, T, 2)
-        e_next = along_path(path, s_path, st + 0.5)
-        e_dir = (e_next - e_xy) / np.maximum(
-            np.linalg.norm(e_next - e_xy, axis=-1, keepdims=True), 1e-9
-        )
+        # (C, T, 2) centres along the path and unit headings towards 0.5 m further on
+        # (= along_path at st and st + 0.5, normalized; compiled)
+        e_xy, e_dir = fastgeom.ego_poses(obs["path"], st, 0.5)
         sel, fut, w, pos0, h0, a_len, a_r, gap_now = self._agent_futures(obs, t_n)
         if sel.size:  # agents whose predicted swept box comes near the ego's candidates
             lo, hi = e_xy.reshape(-1, 2).min(0), e_xy.reshape(-1, 2).max(0)

@@ -210,3 +210,71 @@ def test_leader_equals_reference_in_float64():
     for trial in range(200):
         obs = {k: v.astype(np.float64) for k, v in _kinematics_obs(rng).items()}
         assert leader(obs) == leader_reference(obs), trial
+
+
+def test_disc_hits_equal_reference_near_the_limit():
+    """Agents placed around the contact distance (the kernel skips far pairs early)."""
+    rng = np.random.default_rng(8)
+    hits = misses = 0
+    for _ in range(150):
+        c, n, k, t = 4, int(rng.integers(1, 6)), int(rng.integers(1, 4)), 15
+        e_xy = np.cumsum(rng.uniform(0, 1.2, (c, t, 1)) * np.array([1.0, 0.3]), axis=1)
+        th = rng.uniform(-0.3, 0.3, (c, t))
+        e_dir = np.stack([np.cos(th), np.sin(th)], -1)
+        e_len, e_r = 4.5, math.hypot(0.75, 0.9)
+        a_len = rng.uniform(0.5, 12.0, n)
+        a_r = np.hypot(a_len / 6.0, rng.uniform(0.5, 2.5, n) / 2.0)
+        margin = rng.uniform(0.0, 1.0, n)
+        # centres at about the largest distance that can still touch
+        reach = a_r + e_r + margin + (a_len + e_len) / 3.0
+        ang = rng.uniform(-math.pi, math.pi, (n, k, t))
+        r = reach[:, None, None] * rng.uniform(0.6, 1.05, (n, k, 1))
+        fut = e_xy[0][None, None] + np.stack([r * np.cos(ang), r * np.sin(ang)], -1)
+        pos0 = fut[:, 0, 0] - rng.normal(0, 0.5, (n, 2))
+        h = rng.uniform(-math.pi, math.pi, n)
+        h0 = np.stack([np.cos(h), np.sin(h)], -1).astype(np.float32).astype(np.float64)
+        args = (e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, 5)
+        got, want = fastgeom.disc_hits(*args), disc_hits(*args)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+        hits += int(want[0].sum())
+        misses += int((~want[0]).sum())
+    assert hits > 100 and misses > 100
+
+
+def test_curve_speed_accel_equals_reference():
+    from envs.planners import (
+        PredictionPlannerParams,
+        curve_speed_accel,
+        curve_speed_accel_reference,
+    )
+
+    rng = np.random.default_rng(9)
+    p = PredictionPlannerParams()
+    finite = 0
+    for trial in range(400):
+        obs = _kinematics_obs(rng)
+        if trial % 3 == 0:  # kinks, repeated points and U-turns
+            steps = rng.normal(0, 2, (32, 2)) * (rng.random((32, 1)) < 0.8)
+            obs["path"] = np.cumsum(steps, 0).astype(np.float32)
+        for v in (0.0, 6.0, 14.0):
+            ref = curve_speed_accel_reference(obs, v, p)
+            assert curve_speed_accel(obs, v, p) == ref, trial
+            finite += math.isfinite(ref)
+    assert finite > 100
+
+
+def test_ego_poses_equal_along_path():
+    from envs.planners import along_path, path_arclength
+
+    rng = np.random.default_rng(10)
+    for _ in range(100):
+        path = np.cumsum(rng.uniform(-2, 4, (int(rng.integers(2, 33)), 2)), 0)
+        path[1] = path[0] if rng.random() < 0.2 else path[1]  # a repeated point
+        st = np.cumsum(rng.uniform(0, 1.5, (6, 20)), 1) - rng.uniform(0, 3)
+        s = path_arclength(path)
+        xy, nxt = along_path(path, s, st), along_path(path, s, st + 0.5)
+        d = (nxt - xy) / np.maximum(np.linalg.norm(nxt - xy, axis=-1, keepdims=True), 1e-9)
+        got_xy, got_d = fastgeom.ego_poses(path, st, 0.5)
+        np.testing.assert_array_equal(got_xy, xy)
+        np.testing.assert_array_equal(got_d, d)
