@@ -19,6 +19,8 @@ millisecond on it:
   lengths and a little further on (centres and unit headings);
 * :func:`curve_speed` = the allowed speed of
   :func:`envs.planners.curve_speed_accel_reference`;
+* :func:`agent_futures` = the selection, futures and gaps of
+  :func:`envs.planners.agent_futures_reference`;
 * :func:`in_lane_leader` = the in-lane search of
   :func:`envs.planners.leader_reference` (the IDM leader);
 * :func:`agent_table` and :func:`points_at` = the ``agents`` table and the route
@@ -719,4 +721,107 @@ def ego_poses(
         np.ascontiguousarray(path, np.float64),
         np.ascontiguousarray(s_m, np.float64).reshape(np.shape(s_m)[0], -1),
         float(lookahead_m),
+    )
+
+
+@numba.njit(cache=True)
+def _agent_futures(
+    ag, pred, pvalid, t_n, cos_same, x_behind, dt, e_len, e_r
+):  # pragma: no cover - compiled
+    m = 0
+    sel = np.empty(ag.shape[0], np.int64)
+    for i in range(ag.shape[0]):
+        present = ag[i, 0] > 0.5
+        follower = ag[i, 5] > cos_same and ag[i, 1] < x_behind
+        if present and not follower:
+            sel[m] = i
+            m += 1
+    sel = sel[:m]
+    k_n = pred.shape[1]
+    fut = np.empty((m, k_n, t_n, 2))
+    a_len, a_r, gap = np.empty(m), np.empty(m), np.empty(m)
+    third = 1.0 / 3.0
+    e_off = (e_len * -third, e_len * 0.0, e_len * third)
+    for r in range(m):
+        i = sel[r]
+        px, py = np.float64(ag[i, 1]), np.float64(ag[i, 2])
+        vx, vy = np.float64(ag[i, 3]), np.float64(ag[i, 4])
+        for t in range(t_n):
+            if pvalid[i, t] > 0.5:
+                for k in range(k_n):
+                    fut[r, k, t, 0] = np.float64(pred[i, k, t, 0])
+                    fut[r, k, t, 1] = np.float64(pred[i, k, t, 1])
+            else:  # keeps its velocity
+                tm = dt * (t + 1)
+                cx, cy = px + tm * vx, py + tm * vy
+                for k in range(k_n):
+                    fut[r, k, t, 0], fut[r, k, t, 1] = cx, cy
+        ln = np.float64(ag[i, 7])
+        a_len[r] = ln
+        a_r[r] = math.hypot(ln / 6.0, np.float64(ag[i, 8]) / 2.0)
+        hx, hy = np.float64(ag[i, 5]), np.float64(ag[i, 6])
+        best = math.inf  # nearest pair of discs now (ego at the origin, heading +x)
+        for off in (ln * -third, ln * 0.0, ln * third):
+            ax, ay = px + off * hx, py + off * hy
+            for eo in e_off:
+                dx, dy = ax - eo * 1.0, ay - eo * 0.0
+                best = min(best, dx * dx + dy * dy)
+        gap[r] = math.sqrt(best) - (a_r[r] + e_r)
+    same = k_n > 1
+    for r in range(m):
+        if not same:
+            break
+        for t in range(t_n):
+            for c in range(2):
+                lo = hi = fut[r, 0, t, c]
+                for k in range(1, k_n):
+                    lo, hi = min(lo, fut[r, k, t, c]), max(hi, fut[r, k, t, c])
+                if not hi - lo < 1e-6:
+                    same = False
+    return sel, fut, same, a_len, a_r, gap
+
+
+def agent_futures(
+    agents: np.ndarray,
+    pred_xy: np.ndarray,
+    pred_valid: np.ndarray,
+    t_n: int,
+    same_direction_cos: float,
+    behind_x_m: float,
+    dt_s: float,
+    ego_length_m: float,
+    ego_disc_radius_m: float,
+) -> tuple[np.ndarray, np.ndarray, bool, np.ndarray, np.ndarray, np.ndarray]:
+    """The agents the prediction-aware planner scores and their futures (the
+    selection, futures and gaps of :func:`envs.planners.agent_futures_reference`).
+
+    An agent is scored when present and not a follower (heading cosine above
+    ``same_direction_cos`` and ``x`` below ``behind_x_m``). Where its prediction is
+    invalid it keeps its velocity. Thresholds are compared in the observation's
+    precision, as NumPy compares an array with a Python float.
+
+    Args:
+        agents: ``(N, 10)`` agents table; pred_xy ``(N, K, T, 2)``, pred_valid ``(N, T)``
+            of :class:`envs.wrappers.PredictionObservation`; t_n: steps used (<= T).
+        ego_length_m: the ego's length; ego_disc_radius_m: its disc radius.
+
+    Returns:
+        rows ``(n,)``; futures ``(n, K, t_n, 2)`` float64; whether all K samples are
+        the same (within 1e-6 m); lengths, disc radii and the gap between the nearest
+        discs of ego and agent now (m), each ``(n,)``.
+    """
+    ag = np.ascontiguousarray(agents)
+    if ag.dtype not in (np.float32, np.float64):
+        ag = ag.astype(np.float64)
+    f = ag.dtype.type
+    return _agent_futures(
+        ag,
+        np.ascontiguousarray(pred_xy),
+        np.ascontiguousarray(pred_valid),
+        int(t_n),
+        f(same_direction_cos),
+        f(behind_x_m),
+        float(dt_s),
+        float(ego_length_m),
+        float(ego_disc_radius_m),
     )

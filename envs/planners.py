@@ -394,6 +394,55 @@ def acc_accel(v: float, v0: float, gap_m: float | None, v_lead: float, p: IdmPar
     return float(np.clip(a, -p.max_decel_mps2, p.accel_mps2))
 
 
+def agent_futures(obs: dict, t_n: int, p: PredictionPlannerParams) -> tuple[np.ndarray, ...]:
+    """The agents the prediction-aware planner scores and their futures over ``t_n``
+    steps (see :meth:`PredictionAwarePlanner._agent_futures`); the selection, the
+    futures and the gaps now compiled (:func:`envs.fastgeom.agent_futures`)."""
+    ego, ag = obs["ego"], obs["agents"]
+    e_len, e_wid = float(ego[_E["length_m"]]), float(ego[_E["width_m"]])
+    sel, fut, same, a_len, a_r, gap_now = fastgeom.agent_futures(
+        ag, obs["pred_xy"], obs["pred_valid"], t_n, SAME_DIRECTION_COS, -p.ignore_behind_m,
+        DT_S, e_len, math.hypot(e_len / 6.0, e_wid / 2.0),
+    )  # fmt: skip
+    a = ag[sel].astype(np.float64)
+    pos0 = a[:, [_A["x_m"], _A["y_m"]]]
+    h0 = a[:, [_A["cos_h"], _A["sin_h"]]]
+    w = obs["pred_weights"][sel].astype(np.float64)
+    if same:  # identical samples: score one
+        fut, w = fut[:, :1], w.sum(axis=1, keepdims=True)
+    return sel, fut, w, pos0, h0, a_len, a_r, gap_now
+
+
+def agent_futures_reference(
+    obs: dict, t_n: int, p: PredictionPlannerParams
+) -> tuple[np.ndarray, ...]:
+    """NumPy reference of :func:`agent_futures` (same result; the tests compare them)."""
+    ego, ag = obs["ego"], obs["agents"]
+    present = ag[:, _A["present"]] > 0.5
+    same_dir = ag[:, _A["cos_h"]] > SAME_DIRECTION_COS
+    behind = ag[:, _A["x_m"]] < -p.ignore_behind_m
+    sel = np.flatnonzero(present & ~(same_dir & behind))
+    a = ag[sel].astype(np.float64)
+    pos0 = a[:, [_A["x_m"], _A["y_m"]]]
+    h0 = a[:, [_A["cos_h"], _A["sin_h"]]]
+    times = DT_S * np.arange(1, t_n + 1)  # (T,)
+    pred = obs["pred_xy"][sel, :, :t_n].astype(np.float64)  # (n, K, T, 2)
+    pvalid = obs["pred_valid"][sel, :t_n] > 0.5  # (n, T)
+    cv = pos0[:, None] + times[None, :, None] * a[:, None, [_A["vx_mps"], _A["vy_mps"]]]
+    fut = np.where(pvalid[:, None, :, None], pred, cv[:, None])  # (n, K, T, 2)
+    w = obs["pred_weights"][sel].astype(np.float64)
+    if fut.shape[1] > 1 and np.all(np.ptp(fut, axis=1) < 1e-6):  # identical: score one
+        fut, w = fut[:, :1], w.sum(axis=1, keepdims=True)
+    a_len = a[:, _A["length_m"]]
+    a_r = np.hypot(a_len / 6.0, a[:, _A["width_m"]] / 2.0)
+    e_len, e_wid = float(ego[_E["length_m"]]), float(ego[_E["width_m"]])
+    e_now = _disc_offsets(np.float64(e_len))[:, None] * np.array([1.0, 0.0])  # (3, 2)
+    a_now = pos0[:, None] + _disc_offsets(a_len)[..., None] * h0[:, None]  # (n, 3, 2)
+    d_now = np.sqrt(((a_now[:, :, None] - e_now[None, None]) ** 2).sum(-1).min(axis=(1, 2)))
+    gap_now = d_now - (a_r + math.hypot(e_len / 6.0, e_wid / 2.0))
+    return sel, fut, w, pos0, h0, a_len, a_r, gap_now
+
+
 class PredictionAwarePlanner(Planner):
     """Jerk-limited speed profiles scored against every weighted predicted future.
 
@@ -486,30 +535,7 @@ class PredictionAwarePlanner(Planner):
         """
         if self._agent_cache is not None and self._agent_cache[0] is obs:
             return self._agent_cache[1]
-        p, ego, ag = self.params, obs["ego"], obs["agents"]
-        present = ag[:, _A["present"]] > 0.5
-        same_dir = ag[:, _A["cos_h"]] > SAME_DIRECTION_COS
-        behind = ag[:, _A["x_m"]] < -p.ignore_behind_m
-        sel = np.flatnonzero(present & ~(same_dir & behind))
-        a = ag[sel].astype(np.float64)
-        pos0 = a[:, [_A["x_m"], _A["y_m"]]]
-        h0 = a[:, [_A["cos_h"], _A["sin_h"]]]
-        times = DT_S * np.arange(1, t_n + 1)  # (T,)
-        pred = obs["pred_xy"][sel, :, :t_n].astype(np.float64)  # (n, K, T, 2)
-        pvalid = obs["pred_valid"][sel, :t_n] > 0.5  # (n, T)
-        cv = pos0[:, None] + times[None, :, None] * a[:, None, [_A["vx_mps"], _A["vy_mps"]]]
-        fut = np.where(pvalid[:, None, :, None], pred, cv[:, None])  # (n, K, T, 2)
-        w = obs["pred_weights"][sel].astype(np.float64)
-        if fut.shape[1] > 1 and np.all(np.ptp(fut, axis=1) < 1e-6):  # identical: score one
-            fut, w = fut[:, :1], w.sum(axis=1, keepdims=True)
-        a_len = a[:, _A["length_m"]]
-        a_r = np.hypot(a_len / 6.0, a[:, _A["width_m"]] / 2.0)
-        e_len, e_wid = float(ego[_E["length_m"]]), float(ego[_E["width_m"]])
-        e_now = _disc_offsets(np.float64(e_len))[:, None] * np.array([1.0, 0.0])  # (3, 2)
-        a_now = pos0[:, None] + _disc_offsets(a_len)[..., None] * h0[:, None]  # (n, 3, 2)
-        d_now = np.sqrt(((a_now[:, :, None] - e_now[None, None]) ** 2).sum(-1).min(axis=(1, 2)))
-        gap_now = d_now - (a_r + math.hypot(e_len / 6.0, e_wid / 2.0))
-        out = (sel, fut, w, pos0, h0, a_len, a_r, gap_now)
+        out = agent_futures(obs, t_n, self.params)
         self._agent_cache = (obs, out)
         return out
 

@@ -10,7 +10,10 @@ import pytest
 from envs import fastgeom
 from envs import metrics as M
 from envs.geometry import box_corners, boxes_overlap
+from envs.observations import EGO_FEATURES
 from envs.planners import disc_hits, project_on_path, speed_profiles
+
+EGO_WIDTH = EGO_FEATURES.index("width_m")
 
 
 def _scene(rng: np.random.Generator, n: int, spread_m: float) -> dict:
@@ -278,3 +281,31 @@ def test_ego_poses_equal_along_path():
         got_xy, got_d = fastgeom.ego_poses(path, st, 0.5)
         np.testing.assert_array_equal(got_xy, xy)
         np.testing.assert_array_equal(got_d, d)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_agent_futures_equal_reference(dtype):
+    from envs.planners import PredictionPlannerParams, agent_futures, agent_futures_reference
+
+    rng = np.random.default_rng(11)
+    p = PredictionPlannerParams()
+    same = 0
+    for trial in range(200):
+        obs = _kinematics_obs(rng)
+        n, k, t = 16, 6, 40
+        ag = obs["agents"]
+        ag[:, 1] = rng.uniform(-20, 20, n)  # followers and agents ahead
+        ag[:, 5] = rng.choice([1.0, 0.70710677, 0.70710683, 0.2], n)
+        base = ag[:, None, None, 1:3] + 0.1 * np.arange(1, t + 1)[None, None, :, None]
+        spread = rng.normal(0, 1, (n, k, t, 2)) * (rng.random() < 0.5)
+        obs["pred_xy"] = (base + spread).astype(np.float32)
+        obs["pred_valid"] = (rng.random((n, t)) < 0.8).astype(np.float32)
+        obs["pred_weights"] = np.full((n, k), 1.0 / k, np.float32)
+        obs["ego"][EGO_WIDTH] = 1.9
+        obs = {key: v.astype(dtype) for key, v in obs.items()}
+        got, want = agent_futures(obs, 25, p), agent_futures_reference(obs, 25, p)
+        for g, w in zip(got, want, strict=True):
+            assert g.dtype == w.dtype and g.shape == w.shape, trial
+            np.testing.assert_array_equal(g, w, err_msg=f"trial {trial}")
+        same += got[1].shape[1] == 1
+    assert 20 < same < 180
