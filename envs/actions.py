@@ -18,6 +18,7 @@ With ``config.normalize_actions`` the continuous types take values in [-1, 1]
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,7 +59,7 @@ def _as_vector(action: object, n: int, name: str) -> np.ndarray:
         a = a.reshape(1)
     if a.shape != (n,):
         raise ActionError(f"{name} action has shape {a.shape}, expected ({n},)")
-    if not np.all(np.isfinite(a)):
+    if not all(map(math.isfinite, a.tolist())):
         raise ActionError(f"{name} action {a.tolist()} is not finite (NaN or inf)")
     return a
 
@@ -99,13 +100,13 @@ class Acceleration(ActionType):
         return spaces.Box(np.float32(lo), np.float32(hi), shape=(1,), dtype=np.float32)
 
     def command(self, action: object, speed_mps: float) -> EgoCommand:
-        a = _as_vector(action, 1, self.name)
+        x = float(_as_vector(action, 1, self.name)[0])  # finite
         lo, hi = self.config.accel_range_mps2
         if self.config.normalize_actions:
-            u = float(np.clip(a[0], -1.0, 1.0))
-            return EgoCommand(_denormalize(u, lo, hi), clipped=u != a[0])
-        c = float(np.clip(a[0], lo, hi))
-        return EgoCommand(c, clipped=c != a[0])
+            u = min(max(x, -1.0), 1.0)
+            return EgoCommand(_denormalize(u, lo, hi), clipped=u != x)
+        c = min(max(x, float(lo)), float(hi))
+        return EgoCommand(c, clipped=c != x)
 
 
 class TargetSpeed(ActionType):

@@ -825,3 +825,39 @@ def agent_futures(
         float(ego_length_m),
         float(ego_disc_radius_m),
     )
+
+
+@numba.njit(cache=True)
+def _max_outside(xy, ox, oy, res, raster):  # pragma: no cover - compiled
+    h, w = raster.shape
+    best = np.float32(-np.inf)
+    for j in range(xy.shape[0]):
+        c = np.int64(np.floor((xy[j, 0] - ox) / res))
+        r = np.int64(np.floor((xy[j, 1] - oy) / res))
+        if 0 <= c < w and 0 <= r < h:
+            d = raster[r, c]
+        else:
+            d = np.float32(1e3)
+        best = max(best, d)
+    return best
+
+
+def max_outside_m(
+    xy_m: np.ndarray, origin_xy_m: np.ndarray, res_m: float, outside_m: np.ndarray
+) -> float:
+    """The largest :meth:`envs.road.DrivableArea.distance_outside_m` of a few points
+    (m; points off the raster count as 1000 m outside).
+
+    Args:
+        xy_m: ``(P, 2)`` world points (P >= 1); origin_xy_m, res_m, outside_m: the
+            drivable area's raster origin, cell size and float32 distances.
+    """
+    return float(
+        _max_outside(
+            np.ascontiguousarray(xy_m, np.float64).reshape(-1, 2),
+            float(origin_xy_m[0]),
+            float(origin_xy_m[1]),
+            float(res_m),
+            outside_m,
+        )
+    )

@@ -341,7 +341,8 @@ class SumoDrivingEnv(gym.Env):
         return self._corner_cache[1]
 
     def _offroad_m(self) -> float:
-        return float(self.road.drivable.distance_outside_m(self._ego_corners()).max())
+        d = self.road.drivable  # = d.distance_outside_m(corners).max(), compiled
+        return fastgeom.max_outside_m(self._ego_corners(), d.origin_xy_m, d.res_m, d.outside_m)
 
     def _collisions(self, frame: FrameState) -> bool:
         ag = self.agents

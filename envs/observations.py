@@ -38,6 +38,7 @@ height, intensity, density) of the current frame in the ego frame, from
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -116,8 +117,9 @@ class EgoView:
     signal_dist_m: float
     path: LanePath
 
-    @property
+    @functools.cached_property
     def local_from_world(self) -> np.ndarray:
+        """3x3 world -> ego frame transform (computed once per view)."""
         return local_from_world(float(self.xy_m[0]), float(self.xy_m[1]), self.yaw_rad)
 
 

@@ -309,3 +309,16 @@ def test_agent_futures_equal_reference(dtype):
             np.testing.assert_array_equal(g, w, err_msg=f"trial {trial}")
         same += got[1].shape[1] == 1
     assert 20 < same < 180
+
+
+def test_max_outside_equals_distance_outside():
+    from envs.road import DrivableArea
+
+    rng = np.random.default_rng(12)
+    poly = [np.array([[0.0, 0.0], [30.0, 0.0], [30.0, 8.0], [0.0, 8.0]])]
+    area = DrivableArea.from_polygons(poly, np.array([[0.0, 0.0], [30.0, 8.0]]), 0.2)
+    for _ in range(500):
+        pts = rng.uniform(-35, 65, (4, 2))  # some off the raster
+        want = float(area.distance_outside_m(pts).max())
+        got = fastgeom.max_outside_m(pts, area.origin_xy_m, area.res_m, area.outside_m)
+        assert got == want
