@@ -21,6 +21,10 @@ millisecond on it:
   :func:`envs.planners.curve_speed_accel_reference`;
 * :func:`agent_futures` = the selection, futures and gaps of
   :func:`envs.planners.agent_futures_reference`;
+* :func:`project_near` = :meth:`envs.road.LanePath.project_near_reference` (the
+  ego's arc length on its paths every step);
+* :func:`max_outside_m` = :meth:`envs.road.DrivableArea.distance_outside_m` of the
+  ego's corners, maximum;
 * :func:`in_lane_leader` = the in-lane search of
   :func:`envs.planners.leader_reference` (the IDM leader);
 * :func:`agent_table` and :func:`points_at` = the ``agents`` table and the route
@@ -861,3 +865,66 @@ def max_outside_m(
             outside_m,
         )
     )
+
+
+@numba.njit(cache=True)
+def _project_near(xy, sm, qx, qy, s_lo, s_hi):  # pragma: no cover - compiled
+    n = sm.shape[0]
+    lo, hi = 0, n  # searchsorted(sm, s_lo, side="right")
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if s_lo < sm[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    i0 = max(lo - 1, 0)
+    lo, hi = 0, n  # searchsorted(sm, s_hi, side="left")
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if sm[mid] < s_hi:
+            lo = mid + 1
+        else:
+            hi = mid
+    i1 = min(lo + 1, n)
+    i1 = max(i1, i0 + 2)
+    if i1 > n:
+        i0, i1 = n - 2, n
+    best_d2, best_s, best_lat = math.inf, 0.0, 0.0
+    for j in range(i0, i1 - 1):
+        ax, ay = xy[j, 0], xy[j, 1]
+        dx, dy = xy[j + 1, 0] - ax, xy[j + 1, 1] - ay
+        ll = dx * dx + dy * dy
+        rx, ry = qx - ax, qy - ay
+        t = (rx * dx + ry * dy) / ll
+        if 0.0 > t:  # = min(max(t, 0.0), 1.0) as Python evaluates it
+            t = 0.0
+        if 1.0 < t:
+            t = 1.0
+        ex, ey = rx - t * dx, ry - t * dy
+        d2 = ex * ex + ey * ey
+        if d2 < best_d2:
+            best_d2 = d2
+            best_s = sm[j] + t * math.sqrt(ll)
+            best_lat = math.copysign(math.sqrt(d2), dx * ry - dy * rx)
+    return best_s, best_lat
+
+
+def project_near(
+    xy_m: np.ndarray, s_m: np.ndarray, point_xy_m, s_lo_m: float, s_hi_m: float
+) -> tuple[float, float]:
+    """Compiled :meth:`envs.road.LanePath.project_near_reference`: one point onto the
+    part ``[s_lo_m, s_hi_m]`` of a polyline (consecutive points distinct).
+
+    Returns:
+        Arc length (m) of the nearest point and the signed lateral distance (m,
+        positive to the left).
+    """
+    s, lat = _project_near(
+        np.ascontiguousarray(xy_m, np.float64),
+        np.ascontiguousarray(s_m, np.float64),
+        float(point_xy_m[0]),
+        float(point_xy_m[1]),
+        float(s_lo_m),
+        float(s_hi_m),
+    )
+    return float(s), float(lat)

@@ -24,6 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from envs import fastgeom
 from scenarios.files import ScenarioFiles
 from scenarios.netgeom import NetGeometry, read_net
 from scenarios.zones import Zones
@@ -86,8 +87,15 @@ class LanePath:
         return np.arctan2(d[..., 1], d[..., 0])
 
     def project_near(self, xy_m: np.ndarray, s_lo_m: float, s_hi_m: float) -> tuple[float, float]:
-        """:meth:`project` of one point restricted to the part ``[s_lo_m, s_hi_m]``
-        (plain Python over the few segments there: faster than numpy for one point)."""
+        """:meth:`project` of one point restricted to the part ``[s_lo_m, s_hi_m]``:
+        (arc length, signed lateral distance); compiled
+        (:func:`envs.fastgeom.project_near`, = :meth:`project_near_reference`)."""
+        return fastgeom.project_near(self.xy_m, self.s_m, xy_m, s_lo_m, s_hi_m)
+
+    def project_near_reference(
+        self, xy_m: np.ndarray, s_lo_m: float, s_hi_m: float
+    ) -> tuple[float, float]:
+        """Plain-Python reference of :meth:`project_near` (over the few segments there)."""
         sm = self.s_m
         i0 = max(int(np.searchsorted(sm, s_lo_m, side="right")) - 1, 0)
         i1 = min(int(np.searchsorted(sm, s_hi_m, side="left")) + 1, len(sm))

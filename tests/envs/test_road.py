@@ -41,3 +41,14 @@ def test_drivable_from_polygons():
     )
     out = d.distance_outside_m(np.array([[5.0, 2.0], [5.0, 7.0]]))
     assert out[0] == 0.0 and out[1] == pytest.approx(3.0, abs=0.3)
+
+
+def test_project_near_equals_reference():
+    rng = np.random.default_rng(0)
+    for _ in range(400):
+        p = LanePath.from_points(np.cumsum(rng.uniform(-3, 6, (int(rng.integers(2, 40)), 2)), 0))
+        for _ in range(5):
+            q = rng.uniform(-20, 120, 2)
+            lo = float(rng.uniform(-20, p.length_m + 5))
+            hi = lo + float(rng.uniform(-3, 30))
+            assert p.project_near(q, lo, hi) == p.project_near_reference(q, lo, hi)
