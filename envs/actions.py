@@ -25,6 +25,7 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.config import IntersectionConfig
+from envs.geometry import clip_number
 
 
 class ActionError(ValueError):
@@ -103,9 +104,9 @@ class Acceleration(ActionType):
         x = float(_as_vector(action, 1, self.name)[0])  # finite
         lo, hi = self.config.accel_range_mps2
         if self.config.normalize_actions:
-            u = min(max(x, -1.0), 1.0)
+            u = clip_number(x, -1.0, 1.0)
             return EgoCommand(_denormalize(u, lo, hi), clipped=u != x)
-        c = min(max(x, float(lo)), float(hi))
+        c = clip_number(x, float(lo), float(hi))
         return EgoCommand(c, clipped=c != x)
 
 

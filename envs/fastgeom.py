@@ -928,3 +928,34 @@ def project_near(
         float(s_hi_m),
     )
     return float(s), float(lat)
+
+
+@numba.njit(cache=True)
+def _nearest(xy, ex, ey, max_n, range_m):  # pragma: no cover - compiled
+    n = xy.shape[0]
+    idx = np.empty(n, np.int64)
+    d = np.empty(n)
+    m = 0
+    for i in range(n):
+        di = math.hypot(xy[i, 0] - ex, xy[i, 1] - ey)
+        if di <= range_m:
+            j = m  # insertion sort: stable (equal distances keep their order)
+            while j > 0 and d[j - 1] > di:
+                d[j], idx[j] = d[j - 1], idx[j - 1]
+                j -= 1
+            d[j], idx[j] = di, i
+            m += 1
+    return idx[: min(m, max_n)].copy()
+
+
+def nearest(xy_m: np.ndarray, ego_xy_m: np.ndarray, max_agents: int, range_m: float) -> np.ndarray:
+    """Compiled :func:`envs.observations.nearest_agents_reference`: rows of ``xy_m``
+    within ``range_m`` of ``ego_xy_m``, nearest first (ties in row order), at most
+    ``max_agents``."""
+    return _nearest(
+        np.ascontiguousarray(xy_m, np.float64).reshape(-1, 2),
+        float(ego_xy_m[0]),
+        float(ego_xy_m[1]),
+        int(max_agents),
+        float(range_m),
+    )

@@ -105,3 +105,10 @@ def apply(t: np.ndarray, xy: np.ndarray) -> np.ndarray:
 def rotate(t: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate ``(..., 2)`` vectors by a 3x3 transform's rotation (no translation)."""
     return np.asarray(v, dtype=np.float64) @ t[:2, :2].T
+
+
+def clip_number(x: float, lo: float, hi: float) -> float:
+    """``np.clip(x, lo, hi)`` of one number without NumPy's call overhead: the same
+    value for bounds that are not NaN (a NaN ``x`` passes through; on ties the first
+    argument is kept, as NumPy keeps it, which matters for the sign of a zero)."""
+    return min(max(x, lo), hi)

@@ -291,7 +291,17 @@ def make_observation_types(
 def nearest_agents(
     ego_xy_m: np.ndarray, agents: AgentFrame, max_agents: int, range_m: float
 ) -> np.ndarray:
-    """Rows of ``agents`` within ``range_m`` of the ego, nearest first, at most ``max_agents``."""
+    """Rows of ``agents`` within ``range_m`` of the ego, nearest first, at most
+    ``max_agents`` (compiled: :func:`envs.fastgeom.nearest`)."""
+    if not agents.ids:
+        return np.zeros(0, np.int64)
+    return fastgeom.nearest(agents.xy_m, ego_xy_m, max_agents, range_m)
+
+
+def nearest_agents_reference(
+    ego_xy_m: np.ndarray, agents: AgentFrame, max_agents: int, range_m: float
+) -> np.ndarray:
+    """NumPy reference of :func:`nearest_agents` (same rows; the tests compare them)."""
     if not agents.ids:
         return np.zeros(0, np.int64)
     d = np.hypot(agents.xy_m[:, 0] - ego_xy_m[0], agents.xy_m[:, 1] - ego_xy_m[1])

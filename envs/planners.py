@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from envs import fastgeom
+from envs.geometry import clip_number
 from envs.observations import AGENT_FEATURES, EGO_FEATURES
 from sim.conventions import DT_S
 
@@ -105,13 +106,13 @@ def idm_accel(v: float, v0: float, gap_m: float | None, v_lead: float, p: IdmPar
     (bumper to bumper; None = free road) driving at ``v_lead``."""
     free = 1.0 - (v / max(v0, 0.1)) ** p.delta
     if gap_m is None:
-        return float(np.clip(p.accel_mps2 * free, -p.max_decel_mps2, p.accel_mps2))
+        return float(clip_number(p.accel_mps2 * free, -p.max_decel_mps2, p.accel_mps2))
     s_star = p.min_gap_m + max(
         0.0,
         v * p.headway_s + v * (v - v_lead) / (2 * math.sqrt(p.accel_mps2 * p.comfort_decel_mps2)),
     )
     a = p.accel_mps2 * (free - (s_star / max(gap_m, 0.1)) ** 2)
-    return float(np.clip(a, -p.max_decel_mps2, p.accel_mps2))
+    return float(clip_number(a, -p.max_decel_mps2, p.accel_mps2))
 
 
 def leader(obs: dict) -> tuple[float | None, float]:
@@ -391,7 +392,7 @@ def acc_accel(v: float, v0: float, gap_m: float | None, v_lead: float, p: IdmPar
         return a_idm
     b, c = p.comfort_decel_mps2, 0.99
     a = (1 - c) * a_idm + c * (a_cah + b * math.tanh((a_idm - a_cah) / b))
-    return float(np.clip(a, -p.max_decel_mps2, p.accel_mps2))
+    return float(clip_number(a, -p.max_decel_mps2, p.accel_mps2))
 
 
 def agent_futures(obs: dict, t_n: int, p: PredictionPlannerParams) -> tuple[np.ndarray, ...]:
@@ -650,7 +651,7 @@ class PredictionAwarePlanner(Planner):
         else:  # after emergency braking, return to the comfortable range at once
             lo = a_prev - p.jerk_down_mps3 * p.dt_s
             hi = max(a_prev, min(p.accels_mps2)) + p.jerk_up_mps3 * p.dt_s
-            a = float(np.clip(target, lo, hi))
+            a = float(clip_number(target, lo, hi))
             # ease off the brake while coming to a stop, as drivers do (no jerk at v = 0)
             a = max(a, -max(float(obs["ego"][_E["speed_mps"]]), 0.1) / p.stop_tau_s)
         self._a_prev = a

@@ -322,3 +322,22 @@ def test_max_outside_equals_distance_outside():
         want = float(area.distance_outside_m(pts).max())
         got = fastgeom.max_outside_m(pts, area.origin_xy_m, area.res_m, area.outside_m)
         assert got == want
+
+
+def test_nearest_agents_equals_reference():
+    from types import SimpleNamespace
+
+    from envs.observations import nearest_agents, nearest_agents_reference
+
+    rng = np.random.default_rng(13)
+    for trial in range(500):
+        n = int(rng.integers(0, 40))
+        xy = rng.uniform(-80, 80, (n, 2))
+        if n > 3:  # equal distances keep their order
+            xy[1], xy[3] = xy[0], -xy[0]
+        ag = SimpleNamespace(ids=tuple(map(str, range(n))), xy_m=xy)
+        ego = np.zeros(2) if trial % 2 else rng.uniform(-5, 5, 2)
+        for k in (1, 16):
+            got, want = nearest_agents(ego, ag, k, 60.0), nearest_agents_reference(ego, ag, k, 60.0)
+            assert got.dtype == want.dtype
+            np.testing.assert_array_equal(got, want)
