@@ -213,7 +213,9 @@ class Kinematics(ObservationType):
         )
         # the agent rows in the ego frame (rotations in NumPy; the rest compiled)
         xy = apply(t, agents.xy_m[observed])
-        vel = rotate(t, agents.velocity_mps[observed])
+        yaw = agents.yaw_rad[observed]  # = agents.velocity_mps[observed]
+        v = agents.speed_mps[observed][:, None] * np.stack([np.cos(yaw), np.sin(yaw)], -1)
+        vel = rotate(t, v)
         tab = fastgeom.agent_table(
             xy, vel, agents.yaw_rad, agents.length_m, agents.width_m, agents.agent_class,
             observed, ego.yaw_rad, VULNERABLE, self._agent_lo, self._agent_hi,

@@ -115,6 +115,7 @@ class PredictionObservation(gym.Wrapper):
         self._n = n
         self._last: WorldPrediction | None = None
         self._rows_key: tuple | None = None
+        self._pred_rows: tuple = (None, {})
         self._rows_val: tuple[np.ndarray, np.ndarray] = (np.zeros(0, np.int64),) * 2
         self.replans = 0
 
@@ -142,9 +143,13 @@ class PredictionObservation(gym.Wrapper):
         key = self._rows_key
         if key is not None and key[0] is pred and key[1] == ids:
             return self._rows_val
-        row = {v: i for i, v in enumerate(pred.agent_ids)}
-        valid = pred.valid.tolist()
-        pairs = [(r, row[vid]) for r, vid in enumerate(ids) if vid in row and valid[row[vid]]]
+        if self._pred_rows[0] is not pred:  # pred's valid rows by agent id
+            valid = pred.valid.tolist()
+            every = {v: i for i, v in enumerate(pred.agent_ids)}
+            rows = {v: i for v, i in every.items() if valid[i]}
+            self._pred_rows = (pred, rows)
+        row = self._pred_rows[1]
+        pairs = [(r, row[vid]) for r, vid in enumerate(ids) if vid in row]
         rr = np.fromiter((a for a, _ in pairs), np.int64, len(pairs))
         ii = np.fromiter((b for _, b in pairs), np.int64, len(pairs))
         self._rows_key, self._rows_val = (pred, ids), (rr, ii)
