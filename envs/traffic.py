@@ -129,12 +129,13 @@ class History:
         off = tau - len(frames)
         row = {v: i for i, v in enumerate(ids)}
         for j, fr in enumerate(frames):
-            for k, v in enumerate(fr.ids):
-                i = row.get(v)
-                if i is not None:
-                    xy[i, off + j] = fr.xy_m[k]
-                    yaw[i, off + j] = fr.yaw_rad[k]
-                    valid[i, off + j] = True
+            pairs = [(i, k) for k, v in enumerate(fr.ids) if (i := row.get(v)) is not None]
+            if pairs:
+                ii = np.fromiter((i for i, _ in pairs), np.int64, len(pairs))
+                kk = np.fromiter((k for _, k in pairs), np.int64, len(pairs))
+                xy[ii, off + j] = fr.xy_m[kk]
+                yaw[ii, off + j] = fr.yaw_rad[kk]
+                valid[ii, off + j] = True
         return xy, yaw, valid
 
     def ego_track(self, tau: int) -> tuple[np.ndarray, np.ndarray]:

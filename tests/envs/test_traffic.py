@@ -44,3 +44,21 @@ def test_frames_follow_ids_and_book():
     assert fr.ids == ("a", "c") and fr.road_ids == g.road_ids
     np.testing.assert_array_equal(fr.length_m, [4.0, 5.0])
     assert book.frame(_frame(()), "ego").xy_m.shape == (0, 2)
+
+
+def test_history_tracks_place_each_agent_in_its_row():
+    from envs.traffic import History
+
+    book, hist = AgentBook(), History(4)
+    f1 = _frame(("a", "b"), [_static("a", 4.0), _static("b", 9.0)])
+    book.update(f1)
+    hist.push(book.frame(f1, "ego"), None)
+    f2 = _frame(("b", "c"), [_static("c", 5.0)])
+    book.update(f2)
+    hist.push(book.frame(f2, "ego"), None)
+    xy, yaw, valid = hist.tracks(["c", "a", "b", "x"], 3)
+    np.testing.assert_array_equal(valid, [[0, 0, 1], [0, 1, 0], [0, 1, 1], [0, 0, 0]])
+    np.testing.assert_array_equal(xy[1, 1], [0.0, 1.0])  # a, first frame, row 0
+    np.testing.assert_array_equal(xy[2, 1:], [[3.0, 4.0], [0.0, 1.0]])  # b moved rows
+    np.testing.assert_array_equal(xy[0, 2], [3.0, 4.0])
+    assert yaw[2, 1] == 1.0 and yaw[2, 2] == 0.0 and not xy[3].any()
