@@ -605,6 +605,33 @@ def latent() -> str:
     return md_table(header, rows, "lrrrrr")
 
 
+@renderer("training_run", "training_curve.json")
+def training_run() -> str:
+    """Where the shipped run stands: steps, best validation in-grid FDE@4s against Const-Vel's."""
+    rows = []
+    for run, c in load("training_curve.json").items():
+        val, cv = c["val/fde_m_ingrid"], dict(c["val/cv_fde_m_ingrid"])
+        best_step, best = min(val, key=lambda sv: sv[1])
+        last_step = max(s for s, _ in c["train/total"])
+        rows.append(
+            [
+                f"`{run}`",
+                f"{last_step:,}",
+                f"{best_step:,}",
+                num(best, 2),
+                num(cv[best_step], 2),
+                f"{best / cv[best_step]:.2f}x",
+                f"{c['train/lr'][-1][1]:.2g}",
+            ]
+        )
+    header = ["run", "steps trained", "best at step", "val FDE@4s (m)", "Const-Vel (m)"]
+    header += ["ratio", "lr now"]
+    return md_table(header, rows, "lrrrrrr") + (
+        "\n\nValidation: single-modal FDE at 4 s of the in-grid agents of the validation split, "
+        "Const-Vel on the same agents (`drogon-sim curve RUN --json`)."
+    )
+
+
 @renderer("train_throughput", "bench_train.json")
 def train_throughput() -> str:
     """``bench/bench_train.py``: training scenes/s with 1 and 2 torch threads (same run)."""
