@@ -162,18 +162,30 @@ def goal_cell_labels(
 
 
 def interpolation_matrix(delta: int, out_step: int) -> torch.Tensor:
-    """``(delta, delta/out_step + 1)`` weights mapping [X_t0, Y_1..Y_T] to 10 Hz frames.
+    """``(delta, T + 2)`` weights mapping ``[X_t0, Y_1..Y_T, V_t0 * out_step * dt]`` to the
+    10 Hz frames ``t0 + 1 .. t0 + delta`` (``T = delta / out_step``).
 
-    Frame ``f`` (1-based, t0 + f) lies between anchors ``s = (f-1) // out_step`` and
-    ``s + 1`` (anchor 0 is the observed position at t0), linearly.
+    Between t0 (anchor 0, the observed position) and the first read-out point, a cubic
+    Hermite segment that leaves t0 at the observed velocity and arrives along the chord;
+    between later anchors, straight lines. The frames before the first heatmap thus
+    continue the agent's own motion instead of jumping onto the chord to the first
+    predicted point; every anchor is passed through.
     """
     t_out = delta // out_step
-    w = torch.zeros(delta, t_out + 1)
+    v = t_out + 1  # column of the t0 velocity term
+    w = torch.zeros(delta, t_out + 2)
     for f in range(1, delta + 1):
         s = (f - 1) // out_step
-        alpha = (f - s * out_step) / out_step
-        w[f - 1, s] = 1.0 - alpha
-        w[f - 1, s + 1] = alpha
+        a = (f - s * out_step) / out_step
+        if s > 0:
+            w[f - 1, s], w[f - 1, s + 1] = 1.0 - a, a
+            continue
+        h00, h10 = 2 * a**3 - 3 * a**2 + 1, a**3 - 2 * a**2 + a
+        h01, h11 = -2 * a**3 + 3 * a**2, a**3 - a**2
+        # p = h00 X0 + h10 V + h01 Y1 + h11 (Y1 - X0)
+        w[f - 1, 0] = h00 - h11
+        w[f - 1, 1] = h01 + h11
+        w[f - 1, v] = h10
     return w
 
 
@@ -769,9 +781,13 @@ class Drogon(nn.Module):
             parts.append(feat)
         return torch.cat(parts, dim=-1)  # (M, u_dim)
 
-    def trajectories(self, y_m: torch.Tensor, last_xy_m: torch.Tensor) -> torch.Tensor:
-        """Coarse maxima ``(..., T, 2)`` + t0 positions ``(..., 2)`` -> ``(..., delta, 2)`` at 10 Hz."""
-        anchors = torch.cat([last_xy_m[..., None, :], y_m], dim=-2)  # (..., T+1, 2)
+    def trajectories(
+        self, y_m: torch.Tensor, last_xy_m: torch.Tensor, vel_mps: torch.Tensor
+    ) -> torch.Tensor:
+        """Read-out points ``(..., T, 2)``, t0 positions and velocities ``(..., 2)`` ->
+        ``(..., delta, 2)`` at 10 Hz (:func:`interpolation_matrix`)."""
+        seg = vel_mps * (self.cfg.out_step * self.cfg.dt_s)  # the t0 tangent per segment
+        anchors = torch.cat([last_xy_m[..., None, :], y_m, seg[..., None, :]], dim=-2)
         return torch.einsum("ft,...tc->...fc", self.interp, anchors)  # (..., delta, 2)
 
     # -- training ----------------------------------------------------------------
@@ -911,7 +927,7 @@ class Drogon(nn.Module):
         skips = self.decoder.scene_skips(s1.scene_ctx)
         context = self.decoder.agent_context(ag.last_xy_m, ag.vel0_mps, skips, ag.scene)
         y, _ = self.decoder(u, context, kk, points_only=True)  # (A*kk, T, 2)
-        traj = self.trajectories(y, ag.last_xy_m[agent_idx])  # (A*kk, delta, 2)
+        traj = self.trajectories(y, ag.last_xy_m[agent_idx], ag.vel0_mps[agent_idx])
         traj = traj.reshape(a, kk, cfg.delta, 2)  # (A, kk, delta, 2)
         if kk != k:
             traj = traj.expand(a, k, cfg.delta, 2).contiguous()

@@ -7,6 +7,8 @@ import logging
 
 import click
 
+from envs.bev import DEFAULT_FRAME_SOURCE, FRAME_SOURCES
+
 log = logging.getLogger(__name__)
 
 
@@ -15,6 +17,14 @@ def _names(value: str, what: str) -> tuple[str, ...]:
     if not out:
         raise click.UsageError(f"--{what} needs at least one name")
     return out
+
+
+def _drogon_kwargs(checkpoint: str | None, frames: str | None) -> dict:
+    """``SuiteConfig.predictor_kwargs`` of ``--checkpoint`` and ``--frames``."""
+    kw = {"checkpoint": checkpoint} if checkpoint else {}
+    if frames:
+        kw["bev"] = frames
+    return {"drogon": kw} if kw else {}
 
 
 @click.command("closed-loop")
@@ -84,6 +94,14 @@ def _names(value: str, what: str) -> tuple[str, ...]:
     "--checkpoint", default=None, help="DROGON checkpoint (default: checkpoints/drogon-small)."
 )
 @click.option(
+    "--frames",
+    "frame_source",
+    default=None,
+    type=click.Choice(FRAME_SOURCES),
+    help=f"BEV frame source of DROGON's input (default: {DEFAULT_FRAME_SOURCE}, what it "
+    "is trained on).",
+)
+@click.option(
     "--policy",
     "policy_path",
     default=None,
@@ -144,6 +162,7 @@ def closed_loop(
     num_samples,
     horizon_steps,
     checkpoint,
+    frame_source,
     policy_path,
     env_config,
     json_path,
@@ -173,7 +192,7 @@ def closed_loop(
             num_samples=num_samples,
             horizon_steps=horizon_steps,
             env=env,
-            predictor_kwargs={"drogon": {"checkpoint": checkpoint}} if checkpoint else {},
+            predictor_kwargs=_drogon_kwargs(checkpoint, frame_source),
             planner_kwargs={"policy": {"path": policy_path}} if policy_path else {},
             video_dir=video_dir,
             video_episodes=video_episodes,

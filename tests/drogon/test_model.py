@@ -190,13 +190,30 @@ def test_goal_cell_labels_scene_and_agent_anchor():
 
 
 def test_interpolation_back_to_10hz():
-    w = interpolation_matrix(10, 5)
-    anchors = torch.tensor([[0.0, 0.0], [5.0, 0.0], [5.0, 10.0]])
+    w = interpolation_matrix(10, 5)  # (10 frames, [X_t0, Y_1, Y_2, V_t0 * 0.5 s])
+    assert w.shape == (10, 4)
+    anchors = torch.tensor([[0.0, 0.0], [5.0, 0.0], [5.0, 10.0], [0.0, 4.0]])
     xy = w @ anchors
-    np.testing.assert_allclose(xy[4].numpy(), [5.0, 0.0])
-    np.testing.assert_allclose(xy[9].numpy(), [5.0, 10.0])
-    np.testing.assert_allclose(xy[1].numpy(), [2.0, 0.0])
-    np.testing.assert_allclose(interpolation_matrix(3, 1).numpy(), np.c_[np.zeros(3), np.eye(3)])
+    np.testing.assert_allclose(xy[4].numpy(), [5.0, 0.0], atol=1e-6)  # through every anchor
+    np.testing.assert_allclose(xy[9].numpy(), [5.0, 10.0], atol=1e-6)
+    assert xy[0, 1] > 0.0  # leaves t0 along the observed velocity (+y), not on the chord
+    # constant velocity is reproduced exactly at every frame
+    v = torch.tensor([3.0, -1.0])  # m per 0.5 s segment
+    line = torch.stack([torch.zeros(2), v, 2 * v, v])
+    np.testing.assert_allclose(
+        (w @ line).numpy(), (torch.arange(1, 11)[:, None] * v / 5).numpy(), atol=1e-6
+    )
+    # constant acceleration from rest: before the first anchor closer to the truth than
+    # the chord (straight lines after it)
+    t = torch.arange(1, 11) * 0.1
+    truth = 0.5 * 2.0 * t**2  # 2 m/s^2
+    ramp = torch.tensor([0.0, float(truth[4]), float(truth[9]), 0.0])
+    chords = torch.cat(
+        [truth[4] * t[:5] / 0.5, truth[4] + (truth[9] - truth[4]) * (t[5:] - 0.5) / 0.5]
+    )
+    assert (w @ ramp - truth)[:5].abs().max() < (chords - truth)[:5].abs().max()
+    torch.testing.assert_close((w @ ramp)[5:], chords[5:])
+    np.testing.assert_allclose(interpolation_matrix(3, 1)[:, 1:4].numpy(), np.eye(3), atol=1e-6)
 
 
 def test_fast_paths_equal_the_plain_ops():

@@ -31,6 +31,16 @@ def test_cli_rejects_bad_input():
     assert "--env-config: unknown config key(s)" in r.output and "'time_limit_s'" in r.output
     r = CliRunner().invoke(closed_loop, ["--env-config", "{oops"])
     assert r.exit_code == 2 and "not valid JSON" in r.output
+    r = CliRunner().invoke(closed_loop, ["--frames", "rgb"])
+    assert r.exit_code == 2 and "'rgb' is not one of 'lidar', 'analytic'" in r.output
+
+
+def test_frames_and_checkpoint_reach_the_drogon_predictor():
+    from envs.commands import _drogon_kwargs
+
+    assert _drogon_kwargs(None, None) == {}
+    assert _drogon_kwargs(None, "analytic") == {"drogon": {"bev": "analytic"}}
+    assert _drogon_kwargs("ck", "lidar") == {"drogon": {"checkpoint": "ck", "bev": "lidar"}}
 
 
 @pytest.mark.sumo
