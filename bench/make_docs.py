@@ -219,16 +219,16 @@ def suite_table(rows: list[dict], by_scenario: bool = False) -> str:
 # ----------------------------------------------------------------------------- the tables
 
 
-@renderer("headline", HELDOUT_FILE, "closed_loop_planners.json")
+@renderer("headline", HELDOUT_FILE, "closed_loop_suite.json")
 def headline() -> str:
     """Open loop (the held-out test set) beside closed loop (the reference planners), per predictor."""
     ev = load(HELDOUT_FILE)
-    closed = {r["predictor"]: r for r in suite_rows("closed_loop_planners.json")}
+    closed = {r["predictor"]: r for r in suite_rows("closed_loop_suite.json")}
     lines = [
         ("IDM planner, no prediction", None, "none"),
         ("Const-Vel", "Const-Vel", "const-vel"),
         ("DROGON, single-modal (shipped)", "DROGON", None),
-        ("DROGON-Prob-20 (shipped)", "DROGON-Prob-20", None),
+        ("DROGON-Prob-20 (shipped)", "DROGON-Prob-20", "drogon"),
         ("Oracle (true futures)", None, "oracle"),
     ]
     body = []
@@ -247,16 +247,15 @@ def headline() -> str:
         )
     header = ["predictor", "ADE / FDE 4 s (m)", "intention acc.", "collision", "completed"]
     header += ["comfortable", "driving score"]
-    c = load("closed_loop_planners.json")["config"]
+    c = load("closed_loop_suite.json")["config"]
     n = next(iter(ev.values()))["num_agents"]["4.0"]
     caption = (
         f"\n\nOpen loop: {n:,} agents of the held-out test set (24 sampled intersections and the "
         f"six presets, never trained on); Prob-20 is the best of 20. Closed loop: the "
         f"prediction-aware planner (IDM for the first row), {c['episodes']} seeded episodes on "
         f"each of {', '.join(f'`{x}`' for x in c['scenarios'])}, replanning at "
-        f"{c['replan_hz']:g} Hz with K = {c['num_samples']} samples; driving score in the CARLA "
-        "Leaderboard's form. DROGON's closed-loop rows with the current planner and checkpoint "
-        "are not measured yet (the earlier suite is in docs/results.md)."
+        f"{c['replan_hz']:g} Hz with all K = {c['num_samples']} weighted samples; driving score "
+        "in the CARLA Leaderboard's form."
     )
     return md_table(header, body, "lrrrrrr") + caption
 
@@ -371,27 +370,24 @@ def ethucy() -> str:
     return md_table(["scene", *names, "pedestrians"], rows, "l" + "r" * (len(names) + 1))
 
 
-@renderer("closed_loop", "closed_loop_suite.json", "closed_loop_drogon100.json")
+@renderer("closed_loop", "closed_loop_suite.json")
 def closed_loop() -> str:
     """Planners x predictors, both presets together."""
-    return suite_table(suite_rows("closed_loop_suite.json", "closed_loop_drogon100.json"))
+    return suite_table(suite_rows("closed_loop_suite.json"))
 
 
-@renderer("closed_loop_by_scenario", "closed_loop_suite.json", "closed_loop_drogon100.json")
+@renderer("closed_loop_by_scenario", "closed_loop_suite.json")
 def closed_loop_by_scenario() -> str:
     """Planners x predictors per preset."""
-    rows = suite_rows("closed_loop_suite.json", "closed_loop_drogon100.json", key="by_scenario")
+    rows = suite_rows("closed_loop_suite.json", key="by_scenario")
     return suite_table(rows, by_scenario=True)
 
 
-@renderer("closed_loop_setup", "closed_loop_suite.json", "closed_loop_drogon100.json")
+@renderer("closed_loop_setup", "closed_loop_suite.json")
 def closed_loop_setup() -> str:
     """The suites' settings (they must agree, or the rows are not comparable)."""
     keys = ("episodes", "seed", "replan_hz", "num_samples", "horizon_steps", "env", "scenarios")
-    configs = [
-        {k: load(f)["config"][k] for k in keys}
-        for f in ("closed_loop_suite.json", "closed_loop_drogon100.json")
-    ]
+    configs = [{k: load(f)["config"][k] for k in keys} for f in ("closed_loop_suite.json",)]
     if any(c != configs[0] for c in configs):
         raise ValueError(f"the closed-loop suites ran with different settings: {configs}")
     c = configs[0]
@@ -605,6 +601,27 @@ def latent() -> str:
     return md_table(header, rows, "lrrrrr")
 
 
+@renderer("interpolation", HELDOUT_FILE, "heldout_interp_linear.json")
+def interpolation() -> str:
+    """ADE per horizon with the Hermite first segment (shipped) and with straight chords."""
+    now, linear = load(HELDOUT_FILE), load("heldout_interp_linear.json")
+    rows = []
+    for name in ("Const-Vel", "DROGON", "DROGON-Mean-20", "DROGON-Best-20", "DROGON-Prob-20"):
+        for label, d in (("Hermite first segment", now), ("straight chords", linear)):
+            if name == "Const-Vel" and d is linear:
+                continue
+            r = d[name]
+            rows.append(
+                [name, "-" if name == "Const-Vel" else label]
+                + [num(r["ade_m"][h], 3) for h in ("1.0", "2.0", "3.0", "4.0")]
+            )
+    header = ["predictor", "t0 to first point", "ADE 1 s", "ADE 2 s", "ADE 3 s", "ADE 4 s"]
+    return md_table(header, rows, "llrrrr") + (
+        f"\n\n`{HELDOUT_FILE}` and `heldout_interp_linear.json` (the same `drogon-sim "
+        "evaluate` command before the change)."
+    )
+
+
 @renderer("training_run", "training_curve.json")
 def training_run() -> str:
     """Where the shipped run stands: steps, best validation in-grid FDE@4s against Const-Vel's."""
@@ -722,7 +739,42 @@ def bev_gap_open_loop() -> str:
     sys.path.insert(0, str(ROOT / "bench"))
     from bev_gap import markdown
 
-    return markdown(load("bev_gap.json")).rstrip("\n")
+    res = load("bev_gap.json")
+    rows = []
+    for src, by_row in res["gap"].items():
+        worst = {name: c["worst_abs_rel"] for name, c in by_row.items()}
+        rows.append(
+            [src]
+            + [f"{100 * worst[n]:.1f} %" if n in worst else "-" for n in GAP_ROWS]
+            + ["yes" if all(c["within_goal"] for c in by_row.values()) else "no"]
+        )
+    header = ["frames", *(f"{n} worst" for n in GAP_ROWS), "all within 3 %"]
+    summary = md_table(header, rows, "l" + "r" * len(GAP_ROWS) + "l")
+    ckpt = (
+        f"`{res.get('checkpoint', '-')}` (sha256 `{str(res.get('checkpoint_sha256', ''))[:16]}...`)"
+    )
+    return (
+        f"Checkpoint {ckpt}. Worst relative change of ADE or FDE against dataset-lidar over "
+        f"the horizons:\n\n{summary}\n\n" + markdown(res).rstrip("\n")
+    )
+
+
+GAP_ROWS = ("DROGON", "DROGON-Mean-20", "DROGON-Best-20", "DROGON-Prob-20")
+"""The rows of the BEV-gap summary."""
+
+
+@renderer("closed_loop_frames", "closed_loop_suite.json", "closed_loop_drogon_analytic.json")
+def closed_loop_frames() -> str:
+    """DROGON's suite row with each BEV frame source (the same 200 seeded episodes)."""
+    rows = [
+        r
+        for f in ("closed_loop_suite.json", "closed_loop_drogon_analytic.json")
+        for key in ("table", "by_scenario")
+        for r in load(f)[key]
+        if r["predictor"] == "drogon"
+    ]
+    rows = [{**r, "scenario": r.get("scenario", "both")} for r in rows]
+    return suite_table(rows, by_scenario=True)
 
 
 BEV_GAP_SUITES = ("bev_gap_closed_loop_lidar.json", "bev_gap_closed_loop_analytic.json")
