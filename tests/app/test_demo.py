@@ -35,7 +35,7 @@ def test_demo_writes_a_complete_report(tmp_path: Path):
     ):
         assert heading in text, heading
     assert "DROGON-Prob-20" in text and "Const-Vel" in text
-    assert re.search(r"\| prediction \| drogon \| 1 \|", text)  # the DROGON closed-loop row
+    assert re.search(r"\| prediction \| drogon \| lidar \| 1 \|", text)  # DROGON, LiDAR frames
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
     names = {Path(x).name for x in links}
     assert {"predictions.png", "closed_loop.png", "episode_0.gif"} <= names
