@@ -46,6 +46,8 @@ from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
+from app.bench.table import format_number
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
 PAGES = ("README.md", "docs/*.md")
@@ -114,16 +116,7 @@ def num(x: float | None, digits: int | None = None) -> str:
         return "-"
     if digits is not None:
         return f"{x:,.{digits}f}"
-    a = abs(x)
-    if a >= 1000:
-        return f"{x:,.0f}"
-    if a >= 100:
-        return f"{x:.0f}"
-    if a >= 10:
-        return f"{x:.1f}"
-    if a >= 1:
-        return f"{x:.2f}"
-    return f"{x:.3f}"
+    return format_number(x)
 
 
 def pct(x: float | None, digits: int = 1) -> str:
@@ -194,9 +187,11 @@ def frames_of(row: dict) -> str:
     recorded say so for a BEV predictor)."""
     if "frames" in row:
         return row["frames"]
-    return {"none": "-", "const-vel": "tracks", "oracle": "true futures"}.get(
-        row["predictor"], "not recorded"
-    )
+    from envs.oracle import OraclePredictor
+    from envs.predictors import ConstVelEnvPredictor, NoPredictor
+
+    fixed = {c.name: c.frames for c in (NoPredictor, ConstVelEnvPredictor, OraclePredictor)}
+    return fixed.get(row["predictor"], "not recorded")
 
 
 def suite_table(rows: list[dict], by_scenario: bool = False) -> str:
@@ -736,7 +731,8 @@ def closed_loop_planners_by_scenario() -> str:
 def bev_gap_open_loop() -> str:
     """ADE / FDE of the shipped checkpoint per frame source, and the frames' agreement
     (``python bench/bev_gap.py --json``; the same tables as its ``--render``)."""
-    sys.path.insert(0, str(ROOT / "bench"))
+    if str(ROOT / "bench") not in sys.path:
+        sys.path.insert(0, str(ROOT / "bench"))
     from bev_gap import markdown
 
     res = load("bev_gap.json")

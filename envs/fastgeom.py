@@ -498,18 +498,37 @@ def agent_table(
 
 
 @numba.njit(cache=True)
+def _search_right(a, q):  # pragma: no cover - compiled
+    """= np.searchsorted(a, q, side="right") on a sorted 1-D array."""
+    lo, hi = 0, a.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if q < a[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@numba.njit(cache=True)
+def _search_left(a, q):  # pragma: no cover - compiled
+    """= np.searchsorted(a, q, side="left") on a sorted 1-D array."""
+    lo, hi = 0, a.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if a[mid] < q:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@numba.njit(cache=True)
 def _points_at(xy, s, s0, spacing, out):  # pragma: no cover - compiled
     n_s = s.shape[0]
     for j in range(out.shape[0]):
         q = s0 + spacing * j
-        lo, hi = 0, n_s  # = searchsorted(s, q, side="right") - 1, clipped to a segment
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if q < s[mid]:
-                hi = mid
-            else:
-                lo = mid + 1
-        i = min(max(lo - 1, 0), n_s - 2)
+        i = min(max(_search_right(s, q) - 1, 0), n_s - 2)  # the segment of q
         u = (q - s[i]) / (s[i + 1] - s[i])
         out[j, 0] = xy[i, 0] + u * (xy[i + 1, 0] - xy[i, 0])
         out[j, 1] = xy[i, 1] + u * (xy[i + 1, 1] - xy[i, 1])
@@ -670,14 +689,7 @@ def curve_speed(
 def _along(path, s, q):  # pragma: no cover - compiled
     """= envs.planners.along_path for one arc length: (x, y)."""
     n_s = s.shape[0]
-    lo, hi = 0, n_s  # searchsorted(s, q, side="right")
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if q < s[mid]:
-            hi = mid
-        else:
-            lo = mid + 1
-    i = min(max(lo - 1, 0), n_s - 2)
+    i = min(max(_search_right(s, q) - 1, 0), n_s - 2)
     seg = max(s[i + 1] - s[i], 1e-9)
     u = (q - s[i]) / seg
     return (
@@ -870,22 +882,8 @@ def max_outside_m(
 @numba.njit(cache=True)
 def _project_near(xy, sm, qx, qy, s_lo, s_hi):  # pragma: no cover - compiled
     n = sm.shape[0]
-    lo, hi = 0, n  # searchsorted(sm, s_lo, side="right")
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if s_lo < sm[mid]:
-            hi = mid
-        else:
-            lo = mid + 1
-    i0 = max(lo - 1, 0)
-    lo, hi = 0, n  # searchsorted(sm, s_hi, side="left")
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if sm[mid] < s_hi:
-            lo = mid + 1
-        else:
-            hi = mid
-    i1 = min(lo + 1, n)
+    i0 = max(_search_right(sm, s_lo) - 1, 0)
+    i1 = min(_search_left(sm, s_hi) + 1, n)
     i1 = max(i1, i0 + 2)
     if i1 > n:
         i0, i1 = n - 2, n

@@ -197,7 +197,7 @@ def _predictor_for(name: str, cfg: SuiteConfig):
     return cache[name]
 
 
-def _failed_row(task: Task, cfg: SuiteConfig, t0: float, reason: str, exc: Exception) -> dict:
+def _failed_row(task: Task, t0: float, reason: str, exc: Exception) -> dict:
     """The row of an episode SUMO could not run: every metric None, the reason named."""
     if "env" in _WORKER:  # start the next episode on a fresh env
         try:
@@ -209,7 +209,7 @@ def _failed_row(task: Task, cfg: SuiteConfig, t0: float, reason: str, exc: Excep
     return {
         "planner": task.planner,
         "predictor": task.predictor,
-        "frames": _frames_of(task, cfg),
+        "frames": _frames_of(task),
         "scenario": task.scenario,
         "episode": task.episode,
         "seed": task.seed,
@@ -242,24 +242,20 @@ def run_task(task: Task, cfg: SuiteConfig) -> list[dict]:
             return _run_multi_task(task, cfg, t0)
         return [_run_task(task, cfg, t0)]
     except (SumoError, EnvError, EgoInsertionError) as exc:
-        return [_failed_row(task, cfg, t0, "reset_error", exc)]
+        return [_failed_row(task, t0, "reset_error", exc)]
 
 
-def _frames_of(task: Task, cfg: SuiteConfig) -> str:
-    """What the task's predictor reads of the env (``EnvPredictor.frames``)."""
-    try:
-        return str(getattr(_predictor_for(task.predictor, cfg), "frames", "-"))
-    except Exception:  # noqa: BLE001 - a predictor that cannot be built reads nothing
-        return "-"
+def _frames_of(task: Task) -> str:
+    """What the task's predictor reads of the env (``EnvPredictor.frames``); ``-`` if the
+    episode failed before its predictor was built."""
+    return str(getattr(_WORKER.get("predictors", {}).get(task.predictor), "frames", "-"))
 
 
-def _row(
-    task: Task, cfg: SuiteConfig, ep, metrics: dict, steps: int, t0: float, error: str | None
-) -> dict:
+def _row(task: Task, ep, metrics: dict, steps: int, t0: float, error: str | None) -> dict:
     row = {
         "planner": task.planner,
         "predictor": task.predictor,
-        "frames": _frames_of(task, cfg),
+        "frames": _frames_of(task),
         "scenario": task.scenario,
         "episode": task.episode,
         "seed": task.seed,
@@ -317,7 +313,7 @@ def _run_multi_task(task: Task, cfg: SuiteConfig, t0: float) -> list[dict]:
         for a in list(obs):
             if term[a] or trunc[a]:
                 i = infos[a]
-                row = _row(task, cfg, i["episode_log"], i["metrics"], steps, t0, i.get("error"))
+                row = _row(task, i["episode_log"], i["metrics"], steps, t0, i.get("error"))
                 rows.append({**row, "ego": a, "egos": cfg.egos})
             else:
                 obs[a] = wrap[a]._augment(obs[a])
@@ -348,7 +344,7 @@ def _run_task(task: Task, cfg: SuiteConfig, t0: float) -> dict:
             frames.append(base.render())
         if term or trunc:
             break
-    row = _row(task, cfg, info["episode_log"], info["metrics"], steps, t0, info.get("error"))
+    row = _row(task, info["episode_log"], info["metrics"], steps, t0, info.get("error"))
     if task.video and cfg.video_dir:
         row["video"] = str(
             write_video(

@@ -341,3 +341,10 @@ def test_nearest_agents_equals_reference():
             got, want = nearest_agents(ego, ag, k, 60.0), nearest_agents_reference(ego, ag, k, 60.0)
             assert got.dtype == want.dtype
             np.testing.assert_array_equal(got, want)
+
+
+def test_compiled_binary_searches_equal_searchsorted():
+    a = np.array([0.0, 1.0, 1.0, 2.5, 4.0])
+    for q in (-1.0, 0.0, 0.5, 1.0, 2.5, 3.0, 4.0, 9.0):
+        assert fastgeom._search_right(a, q) == np.searchsorted(a, q, side="right")
+        assert fastgeom._search_left(a, q) == np.searchsorted(a, q, side="left")
