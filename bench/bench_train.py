@@ -50,14 +50,14 @@ def measure_training(
     from drogon.model import Drogon
 
     cfg = make_config(config)
-    collate = TrainCollate(cfg.max_agents)
-    bs = cfg.batch_size
+    collate = TrainCollate(cfg.train.max_agents)
+    bs = cfg.train.batch_size
     batches = [collate(samples[i : i + bs]) for i in range(0, len(samples) - bs + 1, bs)]
     if not batches:
         raise ValueError(f"need at least {bs} samples, got {len(samples)}")
     agents = [int(b.targets.sum()) for b in batches]
     torch.manual_seed(0)
-    model = Drogon(cfg)
+    model = Drogon(cfg.model, cfg.loss)
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
     runs: dict[int, list[float]] = {n: [] for n in threads}
     agent_runs: dict[int, list[float]] = {n: [] for n in threads}

@@ -208,7 +208,8 @@ def stage_table(args: argparse.Namespace) -> None:
     for label, path in _ckpts():
         from drogon.checkpoint import read_metadata
 
-        cfg, m = read_metadata(path)
+        _, m = read_metadata(path)
+        run = m.get("config", {})
         meta[label] = {
             "run": str(path.relative_to(ROOT)),
             "step": m.get("step"),
@@ -216,8 +217,8 @@ def stage_table(args: argparse.Namespace) -> None:
             "frozen": m.get("frozen", []),
             "train_samples": m.get("num_train_samples"),
             "data": _repo_relative(m.get("data")),
-            "lr": cfg.lr,
-            "exclude_controls": list(cfg.exclude_controls),
+            "lr": run.get("train", {}).get("lr"),
+            "exclude_controls": list(run.get("data", {}).get("exclude_controls", [])),
         }
     out = {"target": "all_way_stop (held out of pretraining)", "runs": meta, "results": rows}
     RESULTS.mkdir(parents=True, exist_ok=True)

@@ -1,13 +1,15 @@
 """Checkpoints: model weights as safetensors with the config inside, training state apart.
 
 * ``model.safetensors``: the weights, plus metadata ``format``,
-  ``drogon_config`` (JSON of :class:`~drogon.config.DrogonConfig`, which holds the
+  ``drogon_config`` (JSON of the :class:`~drogon.config.ModelConfig`, which holds the
   data layout too: tau, delta, grid) and ``meta`` (JSON: step, data source,
-  split, the command that made it). Loading builds the model from the config
-  alone; nothing is unpickled.
+  split, the command that made it, the run's whole config for the record). Loading
+  builds the model from the model config alone; nothing is unpickled. Files of
+  earlier versions, whose ``drogon_config`` is a whole flat run config, load too
+  (:meth:`~drogon.config.ModelConfig.from_stored`).
 * ``state.pt``: everything needed to resume training (model, optimiser and
-  scheduler state, step, RNG states, config JSON); plain tensors and
-  containers, loaded with ``torch.load(weights_only=True)``.
+  scheduler state, step, RNG states, the run's :class:`~drogon.config.DrogonConfig`
+  JSON); plain tensors and containers, loaded with ``torch.load(weights_only=True)``.
 
 Both are written to a temporary file and renamed, so a kill at any time leaves
 the previous complete checkpoint.
@@ -22,7 +24,7 @@ from typing import Any
 import torch
 from safetensors.torch import load_file, safe_open, save_file
 
-from drogon.config import DrogonConfig
+from drogon.config import DataConfig, DrogonConfig, ModelConfig
 from drogon.model import Drogon
 from scenarios.atomic import atomic_path
 
@@ -63,20 +65,21 @@ def save_model(path: str | Path, model: Drogon, meta: dict[str, Any] | None = No
     return path
 
 
-def _config_from(text: object, where: Path, what: str) -> DrogonConfig:
-    """The stored config JSON of a checkpoint -> DrogonConfig, or a CheckpointError naming why."""
+def _config_from(text: object, where: Path, what: str, cls: type = ModelConfig) -> Any:
+    """The stored config JSON of a checkpoint -> ``cls`` (:class:`ModelConfig` or
+    :class:`DrogonConfig`), or a CheckpointError naming why."""
     if not isinstance(text, str):
         raise CheckpointError(f"{where}: no {what} (not a drogon-sim checkpoint?)")
     try:
-        return DrogonConfig.from_stored(text)
+        return cls.from_stored(text)
     except (ValueError, TypeError) as exc:  # unknown keys, bad JSON, invalid values
         raise CheckpointError(
-            f"{where}: its {what} does not fit this version's DrogonConfig: {exc}"
+            f"{where}: its {what} does not fit this version's {cls.__name__}: {exc}"
         ) from None
 
 
-def read_metadata(path: str | Path) -> tuple[DrogonConfig, dict[str, Any]]:
-    """Config and meta of a model checkpoint, without loading the weights.
+def read_metadata(path: str | Path) -> tuple[ModelConfig, dict[str, Any]]:
+    """Model config and meta of a model checkpoint, without loading the weights.
 
     Raises:
         FileNotFoundError: no checkpoint at ``path``.
@@ -96,7 +99,23 @@ def read_metadata(path: str | Path) -> tuple[DrogonConfig, dict[str, Any]]:
         meta = json.loads(md.get("meta", "{}"))
     except ValueError as exc:
         raise CheckpointError(f"{p}: unreadable meta metadata: {exc}") from None
-    return cfg, meta if isinstance(meta, dict) else {}
+    meta = meta if isinstance(meta, dict) else {}
+    stored = json.loads(md["drogon_config"])
+    if "config" not in meta and set(stored) - set(cfg.to_dict()):
+        # an earlier version kept the whole run config, flat, in drogon_config
+        meta["config"] = DrogonConfig.from_stored(md["drogon_config"]).to_dict()
+    return cfg, meta
+
+
+def training_split(meta: dict[str, Any]) -> tuple[int, tuple[float, float, float]]:
+    """``(split_seed, split_fractions)`` of the run that made a checkpoint (its meta's
+    run config; the default split where the meta has none)."""
+    data = (meta.get("config") or {}).get("data") or {}
+    try:
+        sel = DataConfig.from_dict(data)
+    except (TypeError, ValueError):
+        sel = DataConfig()
+    return sel.split_seed, sel.split_fractions
 
 
 def load_model(
@@ -151,5 +170,5 @@ def load_state(path: str | Path) -> dict[str, Any]:
         ) from exc
     if not isinstance(state, dict):
         raise CheckpointError(f"{path}: a training state is a dict, got {type(state).__name__}")
-    _config_from(state.get("config"), Path(path), "config")
+    _config_from(state.get("config"), Path(path), "config", DrogonConfig)
     return state

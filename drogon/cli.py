@@ -260,7 +260,7 @@ def evaluate_cmd(
             device,
         )
         return
-    from drogon.checkpoint import CheckpointError, read_metadata
+    from drogon.checkpoint import CheckpointError, read_metadata, training_split
     from drogon.evaluate import checkpoint_methods, const_vel_method, evaluate, markdown_tables
     from drogon.samples import load_samples
     from drogon.splits import SubsetSequence, split_indices
@@ -269,10 +269,11 @@ def evaluate_cmd(
     if not ckpts and not predictors:
         raise click.UsageError("give at least one --ckpt or --predictor const-vel")
     try:
-        cfgs = [read_metadata(c)[0] for c in ckpts]
+        stored = [read_metadata(c) for c in ckpts]
     except (CheckpointError, FileNotFoundError, ValueError) as exc:
         raise click.UsageError(str(exc)) from exc
-    seeds = {(c.split_seed, c.split_fractions) for c in cfgs}
+    cfgs = [c for c, _ in stored]
+    seeds = {training_split(meta) for _, meta in stored}
     if split_seed is None and len(seeds) > 1:
         raise click.UsageError(
             f"the checkpoints were trained on different splits {sorted(seeds)}; "
@@ -437,19 +438,19 @@ def latent_cmd(ckpt, data, split, k, max_samples, every, json_path, png_path, th
     Example: drogon-sim latent --ckpt checkpoints/drogon-small --data data/test30
     --json bench/results/latent.json --png docs/img/latent_spread.png
     """
-    from drogon.checkpoint import CheckpointError, load_model
+    from drogon.checkpoint import CheckpointError, load_model, training_split
     from drogon.latent import latent_report, spread_figure
     from drogon.samples import load_samples
     from drogon.splits import SubsetSequence, split_indices
 
     _threads(threads)
     try:
-        model, _ = load_model(ckpt)
+        model, meta = load_model(ckpt)
         samples = load_samples(data)
     except (CheckpointError, FileNotFoundError, ValueError) as exc:
         raise click.UsageError(str(exc)) from exc
     if split != "all":
-        idx = split_indices(samples, model.cfg.split_seed, model.cfg.split_fractions)[split]
+        idx = split_indices(samples, *training_split(meta))[split]
         if not idx:
             raise click.ClickException(f"the {split} split of {data} is empty; pass --split all")
         samples = SubsetSequence(samples, idx)

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from drogon.config import VARIANT_TITLES, DrogonConfig
+from drogon.config import VARIANT_TITLES, ModelConfig
 from drogon.metrics import HORIZONS_S, TrajectoryAccumulator, horizon_key
 from drogon.predictor import ConstVelPredictor, DrogonPredictor, Prediction
 from sim.sample import SceneSample
@@ -63,7 +63,7 @@ def zone_labels(num_goals: int) -> LabelFn:
     return fn
 
 
-def grid_labels(cfg: DrogonConfig) -> LabelFn:
+def grid_labels(cfg: ModelConfig) -> LabelFn:
     from drogon.model import goal_cell_labels
 
     def fn(s: SceneSample) -> np.ndarray:

@@ -1,11 +1,13 @@
 """Finetuning: continue a trained checkpoint on other data (``drogon-sim finetune``).
 
-The run's config is the checkpoint's own config (:func:`drogon.checkpoint.read_metadata`)
-with the finetuning options applied on top: ``--set KEY=VALUE`` overrides, the
-stages to freeze (:data:`drogon.stages.STAGES`), the learning rate, its schedule
-and warm-up, the number of steps. The data-selection fields of the pretraining
-run (``include_``/``exclude_scenarios``, ``include_``/``exclude_controls``) are
-not inherited: they described the pretraining data, not this one.
+The run's config is the checkpoint's model config (:func:`drogon.checkpoint.read_metadata`)
+with the pretraining run's loss, training and run sections (kept in the
+checkpoint's meta; the size's defaults where a checkpoint has none), and the
+finetuning options applied on top: ``--set KEY=VALUE`` overrides, the stages to
+freeze (:data:`drogon.stages.STAGES`), the learning rate, its schedule and
+warm-up, the number of steps. The data-selection fields of the pretraining run
+(``include_``/``exclude_scenarios``, ``include_``/``exclude_controls``) are not
+inherited: they described the pretraining data, not this one.
 
 Training is :func:`drogon.train.train` with ``init_from`` set to the checkpoint,
 so everything about it holds here too: ``OUT/state.pt`` makes the same command
@@ -21,6 +23,7 @@ render every sample twice.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import shlex
@@ -31,7 +34,7 @@ from typing import Any
 
 import click
 
-from drogon.config import LR_SCHEDULES, DrogonConfig, parse_overrides
+from drogon.config import CONFIGS, LR_SCHEDULES, DrogonConfig, ModelConfig, parse_overrides
 from drogon.samples import CachedSamples
 from drogon.stages import STAGES, check_stage_names
 
@@ -79,10 +82,10 @@ def finetune_config(
     check_stage_names(freeze)
     if schedule is not None and schedule not in LR_SCHEDULES:
         raise FinetuneError(f"unknown schedule {schedule!r}; known: {list(LR_SCHEDULES)}")
-    base, _ = read_metadata(ckpt)
-    data = base.to_dict()
-    data.update({k: [] for k in SELECTION_FIELDS})
-    data["freeze"] = list(freeze)
+    model, meta = read_metadata(ckpt)
+    base = pretraining_config(model, meta)
+    changes: dict[str, Any] = {k: () for k in SELECTION_FIELDS}
+    changes["freeze"] = tuple(freeze)
     for key, value in (
         ("lr", lr),
         ("lr_schedule", schedule),
@@ -90,21 +93,34 @@ def finetune_config(
         ("max_steps", steps),
     ):
         if value is not None:
-            data[key] = value
-    data.update(overrides or {})
+            changes[key] = value
+    changes.update(overrides or {})
     try:
-        cfg = DrogonConfig.from_dict(data)
+        cfg = base.replace(**changes)
     except (TypeError, ValueError) as exc:
         raise FinetuneError(str(exc)) from exc
-    check_architecture(base, cfg, ckpt)
+    check_architecture(model, cfg.model, ckpt)
     return cfg
 
 
-def check_architecture(base: DrogonConfig, cfg: DrogonConfig, ckpt: str | Path) -> None:
+def pretraining_config(model: ModelConfig, meta: dict[str, Any]) -> DrogonConfig:
+    """The run config a checkpoint was trained with: its model config, and the other
+    sections from its meta's ``config`` (the size's defaults where it has none)."""
+    size = CONFIGS.get(model.name, CONFIGS["small"])
+    stored = meta.get("config")
+    if isinstance(stored, dict):
+        try:
+            size = DrogonConfig.from_dict(stored)
+        except (TypeError, ValueError) as exc:
+            log.warning("ignoring the checkpoint's stored run config (%s)", exc)
+    return dataclasses.replace(size, model=model)
+
+
+def check_architecture(base: ModelConfig, cfg: ModelConfig, ckpt: str | Path) -> None:
     """Raise :class:`FinetuneError` if ``cfg`` builds other weights than ``base``."""
     from drogon.model import Drogon
 
-    def shapes(c: DrogonConfig) -> dict[str, tuple[int, ...]]:
+    def shapes(c: ModelConfig) -> dict[str, tuple[int, ...]]:
         return {k: tuple(v.shape) for k, v in Drogon(c).state_dict().items()}
 
     a, b = shapes(base), shapes(cfg)
@@ -176,11 +192,11 @@ def finetune(
     log.info(
         "finetuning %s: freeze %s, lr %g (%s, warm-up %d), %d steps",
         ckpt,
-        list(cfg.freeze) or "nothing",
-        cfg.lr,
-        cfg.lr_schedule,
-        cfg.warmup_steps,
-        cfg.max_steps,
+        list(cfg.train.freeze) or "nothing",
+        cfg.train.lr,
+        cfg.train.lr_schedule,
+        cfg.train.warmup_steps,
+        cfg.run.max_steps,
     )
     return train(
         cfg,
@@ -300,4 +316,5 @@ __all__ = [
     "finetune_cmd",
     "finetune_config",
     "open_samples",
+    "pretraining_config",
 ]

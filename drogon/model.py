@@ -43,7 +43,7 @@ import torch.nn.functional as F
 
 from drogon import losses
 from drogon.batching import SceneBatch
-from drogon.config import DrogonConfig
+from drogon.config import LossConfig, ModelConfig
 from drogon.heatmaps import (
     argmax_offset,
     cell_centres_m,
@@ -132,7 +132,7 @@ def goal_cell_labels(
     future_xy_m: torch.Tensor,
     future_valid: torch.Tensor,
     last_xy_m: torch.Tensor,
-    cfg: DrogonConfig,
+    cfg: ModelConfig,
 ) -> torch.Tensor:
     """DROGON-E goals: the grid cell (``row * g + col``) of the last valid future point.
 
@@ -208,7 +208,7 @@ class Stage1Out:
 class RelationalInference(nn.Module):
     """Stage 1: BEV (+ map) -> nodes -> phi over all pairs -> W_r r_ij; theta per agent."""
 
-    def __init__(self, cfg: DrogonConfig) -> None:
+    def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.cfg = cfg
         self.bev_stem = Stem2d(3, cfg.stem_channels, cfg.stem_first_stride)
@@ -272,7 +272,7 @@ class RelationalInference(nn.Module):
 class PastEncoder(nn.Module):
     """q^k: an MLP over the target's past positions, velocities and valid flags."""
 
-    def __init__(self, cfg: DrogonConfig) -> None:
+    def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.cfg = cfg
         self.net = mlp([cfg.tau * 5, cfg.q_hidden, cfg.m], last_relu=True)
@@ -295,7 +295,7 @@ class PastEncoder(nn.Module):
 class PosteriorEncoder(nn.Module):
     """Q(z | H, c): convs over the future heatmaps, then [features, c] -> (mu, logvar)."""
 
-    def __init__(self, cfg: DrogonConfig, c_dim: int) -> None:
+    def __init__(self, cfg: ModelConfig, c_dim: int) -> None:
         super().__init__()
         e0, e1 = cfg.enc_channels
         self.conv = nn.Sequential(
@@ -361,7 +361,7 @@ class HeatmapDecoder(nn.Module):
       finds the maxima without the copy.
     """
 
-    def __init__(self, cfg: DrogonConfig, u_dim: int, ctx_channels: int) -> None:
+    def __init__(self, cfg: ModelConfig, u_dim: int, ctx_channels: int) -> None:
         super().__init__()
         self.cfg = cfg
         chans = cfg.dec_channels
@@ -722,9 +722,16 @@ class AgentSet:
 class Drogon(nn.Module):
     """DROGON: relational inference, intention estimation and CVAE behaviour reasoning."""
 
-    def __init__(self, cfg: DrogonConfig) -> None:
+    def __init__(self, cfg: ModelConfig, loss: LossConfig | None = None) -> None:
+        """``cfg``: the architecture (a run config's ``.model``); ``loss``: the terms of
+        :meth:`forward`'s loss (default :class:`~drogon.config.LossConfig`)."""
+        if not isinstance(cfg, ModelConfig):
+            raise TypeError(
+                f"Drogon takes a ModelConfig (a run config's .model), got {type(cfg).__name__}"
+            )
         super().__init__()
         self.cfg = cfg
+        self.loss_cfg = loss or LossConfig()
         self.stage1 = RelationalInference(cfg)
         self.past = PastEncoder(cfg)
         g = cfg.num_goals if cfg.use_intention else 0
@@ -819,7 +826,7 @@ class Drogon(nn.Module):
                 F.cross_entropy(goal_logits[known], ag.label[known]) if known.any() else zero
             )
             guess = goal_logits.argmax(-1)
-            goal = torch.where(known & cfg.teacher_forcing, ag.label, guess)  # (A,)
+            goal = torch.where(known & self.loss_cfg.teacher_forcing, ag.label, guess)  # (A,)
             peak = target / target.amax(dim=(-2, -1), keepdim=True).clamp_min(1e-12)
             c = torch.cat([q, F.one_hot(goal, cfg.num_goals).float()], dim=-1)
             mu, logvar = self.posterior(peak, c)  # (A, z) x2
@@ -828,7 +835,7 @@ class Drogon(nn.Module):
             terms["kl"] = masked_mean(kl_dims.sum(-1), has_future)
             w = has_future.float()[:, None]
             batch_kl = (kl_dims * w).sum(0) / w.sum().clamp_min(1.0)  # (z,)
-            terms["kl_free_bits"] = batch_kl.clamp_min(cfg.kl_free_bits).sum()
+            terms["kl_free_bits"] = batch_kl.clamp_min(self.loss_cfg.kl_free_bits).sum()
         else:
             goal, z = None, None
         u = self.conditioning(q, feat, goal, z)  # (A, u_dim)
@@ -847,11 +854,11 @@ class Drogon(nn.Module):
         terms["recon"] = masked_mean(
             losses.heatmap_reconstruction(logits, target, gt_valid), has_future
         )
-        if cfg.use_penalty:
+        if self.loss_cfg.use_penalty:
             d_out = downsample_mask(batch.nondrivable, cfg.out_size_px)[ag.scene]  # (A, 1, S, S)
             terms["penetration"] = (
                 losses.penetration_penalty(
-                    logits, d_out, cfg.epsilon_b, cfg.penetration_sharpness
+                    logits, d_out, self.loss_cfg.epsilon_b, self.loss_cfg.penetration_sharpness
                 ).mean()
                 if a
                 else zero
@@ -866,12 +873,12 @@ class Drogon(nn.Module):
                 losses.dispersion_penalty(y, gt, gt_valid), has_future
             )
         total = terms["recon"] + zero
-        total = total + cfg.kl_weight * terms.get("kl_free_bits", zero)
-        total = total + cfg.offset_weight * terms.get("offset", zero)
+        total = total + self.loss_cfg.kl_weight * terms.get("kl_free_bits", zero)
+        total = total + self.loss_cfg.offset_weight * terms.get("offset", zero)
         total = total + terms.get("intention", zero)
-        total = total + cfg.zeta * terms.get("penetration", zero)
-        total = total + cfg.eta * terms.get("inconsistency", zero)
-        total = total + cfg.mu * terms.get("dispersion", zero)
+        total = total + self.loss_cfg.zeta * terms.get("penetration", zero)
+        total = total + self.loss_cfg.eta * terms.get("inconsistency", zero)
+        total = total + self.loss_cfg.mu * terms.get("dispersion", zero)
         terms["total"] = total
         with torch.no_grad():
             err = torch.linalg.norm(y - gt, dim=-1)  # (A, T)

@@ -20,7 +20,7 @@ import logging
 from collections.abc import Sequence
 from pathlib import Path
 
-from drogon.config import DrogonConfig
+from drogon.config import DataConfig
 from drogon.samples import scenario_of
 from drogon.splits import SubsetSequence
 from scenarios.spec import CONTROL_KINDS
@@ -82,7 +82,7 @@ def scenario_controls(samples: Sequence, names: set[str]) -> dict[str, str]:
     return out
 
 
-def has_selection(cfg: DrogonConfig) -> bool:
+def has_selection(cfg: DataConfig) -> bool:
     """True when the config selects scenarios at all."""
     return bool(
         cfg.include_scenarios
@@ -92,7 +92,7 @@ def has_selection(cfg: DrogonConfig) -> bool:
     )
 
 
-def select_samples(samples: Sequence, cfg: DrogonConfig) -> Sequence:
+def select_samples(samples: Sequence, cfg: DataConfig) -> Sequence:
     """The samples whose scenario passes the config's selection.
 
     A scenario is kept when it is in ``include_scenarios`` (if given), not in

@@ -42,7 +42,7 @@ def model_bev_channels(model) -> int:
 
 
 def bev_mismatches(cfg, channels: int, env) -> list[str]:
-    """Settings where a model (its :class:`drogon.config.DrogonConfig` and BEV input
+    """Settings where a model (its :class:`drogon.config.ModelConfig` and BEV input
     ``channels``) and an env disagree, each as ``"name: model X, env Y"``.
 
     Compared: ``grid_size_px`` with the env's ``bev_size_px``, ``grid_res_m`` with

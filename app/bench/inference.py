@@ -81,7 +81,7 @@ def make_predictor(
     if ckpt:
         return DrogonPredictor.from_checkpoint(ckpt, mode=mode)
     torch.manual_seed(0)
-    return DrogonPredictor(Drogon(make_config(config)), mode=mode)
+    return DrogonPredictor(Drogon(make_config(config).model), mode=mode)
 
 
 def measure_latency(

@@ -268,7 +268,8 @@ def data_fields(sample: SceneSample) -> dict[str, Any]:
 
 
 def check_config_for_sample(cfg: Any, sample: SceneSample, what: str = "the model") -> None:
-    """Raise :class:`FoldConfigError` naming every field of ``cfg`` that the sample contradicts.
+    """Raise :class:`FoldConfigError` naming every field of ``cfg`` (a
+    :class:`~drogon.config.ModelConfig`) that the sample contradicts.
 
     Checks tau/delta (array shapes and meta), dt_s, BEV size and resolution, and
     that the goals are the samples' G = 25 agent-anchored grid goals (DROGON-E) when
@@ -319,7 +320,7 @@ def fold_config(size: str, variant: str, overrides: dict[str, Any], sample: Scen
             "(tau, delta, dt_s and the BEV grid are read from the samples)"
         )
     cfg = make_config(size, variant, {**ETHUCY_FOLD_OVERRIDES, **data, **overrides})
-    check_config_for_sample(cfg, sample, f"config {size}/{variant}")
+    check_config_for_sample(cfg.model, sample, f"config {size}/{variant}")
     return cfg
 
 

@@ -16,15 +16,15 @@ torch.set_num_threads(1)
 def test_round_trip_reproduces_outputs(tmp_path, scenes, variant):
     torch.manual_seed(1)
     cfg = make_config("small", variant, {"lr": 1e-3})
-    model = Drogon(cfg).eval()
+    model = Drogon(cfg.model).eval()
     batch = collate_scenes(scenes[:2])
     path = save_model(tmp_path / "m.safetensors", model, {"step": 12, "data": "x"})
     loaded, meta = load_model(path)
-    assert loaded.cfg == cfg and meta["step"] == 12
+    assert loaded.cfg == cfg.model and meta["step"] == 12
     a = model.predict(batch, k=5, mode="prob", generator=torch.Generator().manual_seed(3))
     b = loaded.predict(batch, k=5, mode="prob", generator=torch.Generator().manual_seed(3))
     torch.testing.assert_close(a["trajectories_m"], b["trajectories_m"], rtol=0, atol=0)
-    assert read_metadata(path)[0] == cfg
+    assert read_metadata(path)[0] == cfg.model
 
 
 def test_foreign_files_are_rejected(tmp_path):

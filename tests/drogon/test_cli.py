@@ -30,7 +30,9 @@ def npz_data(tmp_path_factory, scene_factory):
 
 def test_evaluate_prints_both_tables_and_writes_the_json_layout(tmp_path, npz_data):
     torch.manual_seed(0)
-    ckpt = save_model(tmp_path / "model.safetensors", Drogon(make_config("small")), {"step": 0})
+    ckpt = save_model(
+        tmp_path / "model.safetensors", Drogon(make_config("small").model), {"step": 0}
+    )
     out = tmp_path / "res" / "eval.json"
     r = CliRunner().invoke(
         main,
@@ -99,7 +101,7 @@ def test_ddp_two_cpu_processes(tmp_path, tiny):
     data = write_npz_dataset(tmp_path / "data", [scene(s, n_scenarios=4) for s in range(12)])
     sets = []
     for k, v in {
-        **cfg_fn().to_dict(),
+        **cfg_fn().flat(),
         "max_steps": 4,
         "ckpt_every": 2,
         "split_fractions": [1.0, 0.0, 0.0],

@@ -63,7 +63,7 @@ def test_train_fold_follows_the_data_layout(folds):
         "agent",
         2.0,
     )
-    assert cfg.max_steps == 2 and meta["step"] == 2
+    assert meta["config"]["run"]["max_steps"] == 2 and meta["step"] == 2
     assert meta["data"] == f"ethucy:{root}#zara1"
     assert (meta["num_train_samples"], meta["num_val_samples"]) == (11, 11)
     splits = json.loads((runs / "zara1" / "splits.json").read_text())

@@ -29,11 +29,13 @@ def tiny_data(tiny):
 
 @pytest.fixture(scope="module")
 def source(tmp_path_factory, tiny):
-    """A tiny 'pretrained' checkpoint (random weights, seed 123)."""
+    """A tiny 'pretrained' checkpoint (random weights, seed 123) with its run config in
+    the meta, as training writes it."""
     cfg_fn, _ = tiny
     torch.manual_seed(123)
     path = tmp_path_factory.mktemp("src") / "src.safetensors"
-    return save_model(path, Drogon(cfg_fn(exclude_controls=("all_way_stop",))), {"step": 9})
+    cfg = cfg_fn(exclude_controls=("all_way_stop",), kl_free_bits=0.2)
+    return save_model(path, Drogon(cfg.model), {"step": 9, "config": cfg.to_dict()})
 
 
 def _params(model: torch.nn.Module, prefix: str) -> dict[str, torch.Tensor]:
@@ -42,7 +44,9 @@ def _params(model: torch.nn.Module, prefix: str) -> dict[str, torch.Tensor]:
 
 def test_frozen_stage_keeps_its_weights_while_the_rest_trains(tmp_path, source, tiny_data):
     cfg = finetune_config(source, ALL_TRAIN, freeze=["relational"], lr=0.01, steps=3)
-    assert cfg.freeze == ("relational",) and cfg.exclude_controls == ()  # not inherited
+    assert cfg.train.freeze == ("relational",) and cfg.train.lr == 0.01
+    assert cfg.data.exclude_controls == ()  # the pretraining data's selection: not inherited
+    assert cfg.loss.kl_free_bits == 0.2  # the pretraining run's loss: inherited
     summary = finetune(source, tiny_data, tmp_path / "ft", cfg, device="cpu", progress=False)
     assert summary["step"] == 3
     src, _ = load_model(source)
@@ -63,7 +67,7 @@ def test_frozen_stage_keeps_its_weights_while_the_rest_trains(tmp_path, source, 
 
 def test_frozen_modules_stay_in_eval_mode(tiny):
     cfg_fn, _ = tiny
-    model = Drogon(cfg_fn())
+    model = Drogon(cfg_fn().model)
     frozen = freeze_stages(model, ["stems", "cvae"])
     train_mode(model, frozen)
     assert not model.stage1.bev_stem.training and not model.stage1.map_stem.training
@@ -78,7 +82,7 @@ def test_unknown_and_missing_stages_are_named(tiny, source):
     with pytest.raises(StageError, match=r"unknown stage\(s\) \['encoder'\].*relational"):
         finetune_config(source, freeze=["encoder"])
     with pytest.raises(StageError, match="'intention' has no module in a 'wo-intention'"):
-        stage_modules(Drogon(cfg_fn("wo-intention")), ["intention"])
+        stage_modules(Drogon(cfg_fn("wo-intention").model), ["intention"])
     assert set(STAGES) == {"stems", "relational", "past", "intention", "cvae", "decoder"}
 
 
@@ -89,9 +93,9 @@ def test_another_architecture_is_a_clear_error(tmp_path, tiny, source, tiny_data
     # a checkpoint whose weights do not fit its own config
     from safetensors.torch import load_file, save_file
 
-    small = save_model(tmp_path / "small.safetensors", Drogon(cfg_fn(d=8)))
+    small = save_model(tmp_path / "small.safetensors", Drogon(cfg_fn(d=8).model))
     fake = tmp_path / "mislabelled.safetensors"
-    md = {"format": "drogon-sim/model/1", "drogon_config": cfg_fn().to_json(), "meta": "{}"}
+    md = {"format": "drogon-sim/model/1", "drogon_config": cfg_fn().model.to_json(), "meta": "{}"}
     save_file(load_file(str(small)), str(fake), md)
     cfg = finetune_config(fake, ALL_TRAIN, steps=1)
     with pytest.raises(CheckpointError, match="weights do not match the config"):
@@ -183,10 +187,10 @@ def test_select_by_scenario_and_control(tmp_path, tiny_data):
     names = [s.meta["scenario"] for s in tiny_data]
 
     def kept(**sel):
-        sub = select_samples(data, DrogonConfig.from_dict(sel))
+        sub = select_samples(data, DrogonConfig.from_dict(sel).data)
         return sorted({sub[i].meta["scenario"] for i in range(len(sub))}), len(sub)
 
-    assert select_samples(data, DrogonConfig()) is data
+    assert select_samples(data, DrogonConfig().data) is data
     assert kept(exclude_controls="all_way_stop") == (
         ["cross-1", "cross-2"],
         sum(n in ("cross-1", "cross-2") for n in names),
@@ -203,9 +207,11 @@ def test_select_by_scenario_and_control(tmp_path, tiny_data):
     with pytest.raises(SelectionError, match="leaves no sample"):
         kept(include_controls="right_before_left")
     with pytest.raises(SelectionError, match="control kind of scenario"):
-        select_samples(list(tiny_data), DrogonConfig.from_dict({"exclude_controls": "priority"}))
+        select_samples(
+            list(tiny_data), DrogonConfig.from_dict({"exclude_controls": "priority"}).data
+        )
     assert parse_overrides(["exclude_controls=a,b"]) == {"exclude_controls": "a,b"}
-    assert DrogonConfig.from_dict({"exclude_controls": "a, b"}).exclude_controls == ("a", "b")
+    assert DrogonConfig.from_dict({"exclude_controls": "a, b"}).data.exclude_controls == ("a", "b")
 
 
 def test_train_leaves_excluded_scenarios_out(tmp_path, tiny, tiny_data):
@@ -259,8 +265,9 @@ def test_cli_finetunes_tiny_samples_and_resumes(tmp_path, source, tiny_data):
     assert r.exit_code == 0, r.output
     assert json.loads(r.output)["step"] == 2
     stored = json.loads((tmp_path / "run" / "config.json").read_text())
-    assert stored["freeze"] == ["stems", "past"] and stored["lr_schedule"] == "constant"
-    assert stored["lr"] == 0.001 and stored["d"] == 16  # the checkpoint's architecture
+    train_part = stored["train"]
+    assert train_part["freeze"] == ["stems", "past"] and train_part["lr_schedule"] == "constant"
+    assert train_part["lr"] == 0.001 and stored["model"]["d"] == 16  # the ckpt's architecture
     r = invoke("3")
     assert r.exit_code == 0, r.output
     assert json.loads(r.output)["step"] == 3  # resumed: only max_steps changed

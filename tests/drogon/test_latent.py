@@ -21,7 +21,7 @@ torch.set_num_threads(1)
 
 def test_latent_report_sees_a_latent_the_decoder_uses_and_one_it_ignores(scenes):
     torch.manual_seed(0)
-    model = Drogon(make_config("small")).eval()
+    model = Drogon(make_config("small").model).eval()
     rep = latent_report(model, scenes[:4], k=8)
     assert len(rep["kl_per_dim_nats"]) == model.cfg.z_dim
     assert all(v >= 0 for v in rep["kl_per_dim_nats"]) and rep["num_agents"] > 0
@@ -38,13 +38,13 @@ def test_latent_report_sees_a_latent_the_decoder_uses_and_one_it_ignores(scenes)
 
 def test_latent_refuses_a_model_without_cvae(scenes):
     with pytest.raises(ValueError, match="no CVAE"):
-        latent_report(Drogon(make_config("small", "wo-intention")), scenes[:1])
+        latent_report(Drogon(make_config("small", "wo-intention").model), scenes[:1])
 
 
 def test_latent_and_curve_commands_write_json_and_png(tmp_path, tiny, scene_factory):
     cfg_fn, tiny_scene = tiny
     data = write_npz_dataset(tmp_path / "d", [scene_factory(s) for s in range(2)])
-    ckpt = save_model(tmp_path / "m.safetensors", Drogon(make_config("small")), {"step": 0})
+    ckpt = save_model(tmp_path / "m.safetensors", Drogon(make_config("small").model), {"step": 0})
     r = CliRunner().invoke(
         main,
         [

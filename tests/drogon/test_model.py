@@ -35,8 +35,9 @@ KINEMATIC = {"offset_head": False, "anchor_head": False}  # kinematic context, p
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_shapes_of_every_variant(variant, options, batch):
     torch.manual_seed(0)
-    cfg = make_config("small", variant, options)
-    model = Drogon(cfg)
+    run = make_config("small", variant, options)
+    cfg = run.model
+    model = Drogon(cfg, run.loss)
     out, terms = model(batch)
     a = int(batch.targets.sum())
     assert out["heat_logits"].shape == (a, cfg.delta_out, cfg.out_size_px, cfg.out_size_px)
@@ -45,7 +46,7 @@ def test_shapes_of_every_variant(variant, options, batch):
     if cfg.use_intention:
         expect |= {"intention", "kl", "kl_free_bits"}
         assert out["goal_logits"].shape == (a, cfg.num_goals)
-    if cfg.use_penalty:
+    if run.loss.use_penalty:
         expect |= {"penetration", "inconsistency", "dispersion"}
     if cfg.offset_head:
         expect.add("offset")
@@ -92,12 +93,12 @@ def single_mode_outputs(model: Drogon, batch) -> dict[str, torch.Tensor]:
 def test_without_map_ignores_the_map(batch):
     torch.manual_seed(0)
     other = dataclasses.replace(batch, static_map=torch.rand_like(batch.static_map))
-    wo = Drogon(make_config("small", "wo-map")).eval()
+    wo = Drogon(make_config("small", "wo-map").model).eval()
     assert not any("map_stem" in n for n, _ in wo.named_parameters())
     a, b = single_mode_outputs(wo, batch), single_mode_outputs(wo, other)
     for name in a:
         torch.testing.assert_close(a[name], b[name], msg=name)
-    full = Drogon(make_config("small", "drogon")).eval()
+    full = Drogon(make_config("small", "drogon").model).eval()
     a, b = single_mode_outputs(full, batch), single_mode_outputs(full, other)
     assert (a["feat"] - b["feat"]).abs().max() > 1e-5  # the map reaches F ...
     assert (a["phase"] - b["phase"]).abs().max() > 1e-5  # ... and the decoder (noise ~1e-7)
@@ -107,7 +108,7 @@ def test_without_map_ignores_the_map(batch):
 def test_stage1_shared_equals_per_agent(scenes, options):
     """Stage 1 once per scene gives each agent the features and logits it gets alone."""
     torch.manual_seed(0)
-    model = Drogon(make_config("small", "drogon", options)).eval()
+    model = Drogon(make_config("small", "drogon", options).model).eval()
     scene = scenes[0]
     together = single_mode_outputs(model, collate_scenes([scene]))
     assert scene.num_agents > 1
@@ -122,7 +123,7 @@ def test_stage1_shared_equals_per_agent(scenes, options):
 
 def test_prob_k_allots_samples_by_intention(batch):
     torch.manual_seed(0)
-    model = Drogon(make_config("small")).eval()
+    model = Drogon(make_config("small").model).eval()
     probs = torch.tensor([0.45, 0.3, 0.15, 0.1, 0.0]) + 1e-12
     last = model.intent[-1]
     with torch.no_grad():
@@ -146,7 +147,7 @@ def train_tiny(tiny, options: dict, steps: int = 100) -> tuple[float, float, flo
     cfg_fn, scene = tiny
     torch.manual_seed(0)
     batch = collate_scenes([scene(0), scene(1)], targets_only=True)
-    model = Drogon(cfg_fn(**options))
+    model = Drogon(cfg_fn(**options).model)
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
     start = time.perf_counter()
     losses = []
@@ -172,7 +173,7 @@ def test_tiny_batch_trains_quickly(tiny):
 
 
 def test_goal_cell_labels_scene_and_agent_anchor():
-    cfg = make_config("small", "drogon-e")  # 80 m extent, 16 m cells
+    cfg = make_config("small", "drogon-e").model  # 80 m extent, 16 m cells
     fut = torch.zeros(3, 4, 2)
     fut[0, -1] = torch.tensor([-39.0, 39.0])  # top-left -> 0
     fut[1, -1] = torch.tensor([0.0, 0.0])  # centre -> 12
@@ -245,7 +246,7 @@ def test_fast_paths_equal_the_plain_ops():
 def test_paper_config_runs(scenes):
     torch.manual_seed(0)
     cfg = make_config("paper")
-    model = Drogon(cfg)
+    model = Drogon(cfg.model)
     batch = collate_scenes(scenes[:1], targets_only=True)
     out, terms = model(batch)
     a = int(batch.targets.sum())

@@ -61,7 +61,7 @@ def test_anchor_bump_and_pull_match_a_dense_computation(scenes):
     from drogon.batching import collate_scenes
 
     torch.manual_seed(0)
-    model = Drogon(make_config("small")).eval()
+    model = Drogon(make_config("small").model).eval()
     dec = model.decoder
     with torch.no_grad():
         dec.anchor[-1].bias.normal_()  # an anchor away from the CV point
@@ -89,7 +89,7 @@ def test_a_fresh_anchor_model_peaks_at_the_constant_velocity_point(scenes):
     from drogon.batching import collate_scenes
 
     torch.manual_seed(0)
-    model = Drogon(make_config("small")).eval()
+    model = Drogon(make_config("small").model).eval()
     with torch.no_grad():
         model.decoder.anchor_weight.fill_(5.0)  # a sharp bump dominates the logits
         for p in model.decoder.ups[-1].parameters():
@@ -122,7 +122,7 @@ def test_point_read_out_equals_the_dense_read_out(scenes, options):
     from drogon.heatmaps import subcell_argmax_phase
 
     torch.manual_seed(0)
-    model = Drogon(make_config("small", overrides=options)).eval()
+    model = Drogon(make_config("small", overrides=options).model).eval()
     cfg = model.cfg
     with torch.no_grad():
         if cfg.anchor_head:  # a clear maximum: no near-ties for kernels to flip
@@ -145,7 +145,7 @@ def test_point_read_out_equals_the_dense_read_out(scenes, options):
 @pytest.mark.parametrize("offset_head", [True, False])
 def test_fine_term_equals_the_grouped_convolutions_it_is_stored_as(offset_head):
     torch.manual_seed(0)
-    cfg = make_config("small", overrides={"offset_head": offset_head, "anchor_head": False})
+    cfg = make_config("small", overrides={"offset_head": offset_head, "anchor_head": False}).model
     dec = Drogon(cfg).decoder
     for p in dec.fine.parameters():
         torch.nn.init.normal_(p)

@@ -63,7 +63,7 @@ def test_drogon_predictor_from_checkpoint(tmp_path, scene_factory):
     torch.manual_seed(0)
     from drogon.config import make_config
 
-    model = Drogon(make_config("small"))
+    model = Drogon(make_config("small").model)
     path = save_model(tmp_path / "model.safetensors", model, {"step": 0})
     pred = DrogonPredictor.from_checkpoint(tmp_path, mode="prob")
     s = scene_factory(5)

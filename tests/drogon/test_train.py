@@ -84,7 +84,7 @@ def test_init_from_starts_a_new_run_from_weights(tmp_path, tiny, tiny_data):
 
     cfg_fn, _ = tiny
     torch.manual_seed(123)
-    src = Drogon(cfg_fn())
+    src = Drogon(cfg_fn().model)
     path = save_model(tmp_path / "src.safetensors", src)
     cfg = cfg_fn(max_steps=1, lr=0.0, split_fractions=(1.0, 0.0, 0.0))
     train(cfg, tiny_data, tmp_path / "ft", device="cpu", progress=False, init_from=path)
@@ -92,6 +92,6 @@ def test_init_from_starts_a_new_run_from_weights(tmp_path, tiny, tiny_data):
     assert meta["init_from"] == str(path)
     for (name, p), q in zip(src.state_dict().items(), tuned.state_dict().values(), strict=True):
         torch.testing.assert_close(p, q, msg=name)  # lr = 0: the weights are the source's
-    other = save_model(tmp_path / "other.safetensors", Drogon(cfg_fn(d=8)))
+    other = save_model(tmp_path / "other.safetensors", Drogon(cfg_fn(d=8).model))
     with pytest.raises(TrainError, match="architecture differs"):
         train(cfg, tiny_data, tmp_path / "ft2", device="cpu", progress=False, init_from=other)

@@ -29,7 +29,7 @@ def test_drogon_adapter_shapes_with_an_untrained_model(make_env):
 
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    pred = DrogonEnvPredictor(model=Drogon(SMALL))
+    pred = DrogonEnvPredictor(model=Drogon(SMALL.model))
     env = make_env(
         warmup_s=(20.0, 20.0), wrap=lambda e: PredictionObservation(e, pred, num_samples=3)
     )

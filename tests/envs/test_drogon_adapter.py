@@ -38,7 +38,7 @@ def _tiny_predictor(tiny_config, **kw):
     from envs.drogon_adapter import DrogonEnvPredictor
 
     torch.manual_seed(0)
-    return DrogonEnvPredictor(model=Drogon(tiny_config()), **kw)
+    return DrogonEnvPredictor(model=Drogon(tiny_config().model), **kw)
 
 
 def _env(scene, **config):

@@ -320,16 +320,16 @@ def test_checkpoint_of_another_config_names_the_mismatch(tmp_path, tiny_config):
     from drogon.predictor import DrogonPredictor
 
     cfg = tiny_config()
-    good = save_model(tmp_path / "a.safetensors", Drogon(cfg), {"step": 1})
+    good = save_model(tmp_path / "a.safetensors", Drogon(cfg.model), {"step": 1})
     # Weights of one config with another config's JSON: the tensors that differ, by name.
     wider = tiny_config(d=24)
-    _rewrite_config(good, tmp_path / "b.safetensors", wider.to_json())
+    _rewrite_config(good, tmp_path / "b.safetensors", wider.model.to_json())
     with pytest.raises(CheckpointError, match=r"b\.safetensors: the weights do not match") as e:
         load_model(tmp_path / "b.safetensors")
     # phi takes a node and its 2 grid coordinates: d + 2 inputs
     assert "stage1.phi_i.weight (16, 18) (the config needs (16, 26))" in str(e.value)
     # A config from a newer version (a field this one does not know): named, with the file.
-    newer = json.dumps({**json.loads(cfg.to_json()), "future_field": 1})
+    newer = json.dumps({**json.loads(cfg.model.to_json()), "future_field": 1})
     _rewrite_config(good, tmp_path / "c.safetensors", newer)
     with pytest.raises(CheckpointError, match=r"c\.safetensors.*'future_field'"):
         DrogonPredictor.from_checkpoint(tmp_path / "c.safetensors")
@@ -340,22 +340,22 @@ def test_checkpoint_of_another_config_names_the_mismatch(tmp_path, tiny_config):
     pred = DrogonPredictor.from_checkpoint(good)
     from sim.sample import SceneSample
 
-    n, tau = 2, cfg.tau - 2
+    n, tau = 2, cfg.model.tau - 2
     scene = SceneSample(
         bev=np.zeros((tau, 3, 80, 80), np.float32),
         static_map=np.zeros((1, 80, 80), np.float32),
         nondrivable=np.zeros((1, 80, 80), np.float32),
         past_xy_m=np.zeros((n, tau, 2), np.float32),
         past_valid=np.ones((n, tau), bool),
-        future_xy_m=np.zeros((n, cfg.delta, 2), np.float32),
-        future_valid=np.ones((n, cfg.delta), bool),
+        future_xy_m=np.zeros((n, cfg.model.delta, 2), np.float32),
+        future_valid=np.ones((n, cfg.model.delta), bool),
         zone=np.zeros(n, np.int64),
         dest_zone=np.zeros(n, np.int64),
         agent_class=np.zeros(n, np.int64),
         world_from_local=np.eye(3),
         meta={},
     )
-    with pytest.raises(ValueError, match=f"tau={tau} past frames.*needs tau={cfg.tau}"):
+    with pytest.raises(ValueError, match=f"tau={tau} past frames.*needs tau={cfg.model.tau}"):
         pred.predict(scene, k=2)
 
 
@@ -369,10 +369,14 @@ def test_resume_with_another_config_names_the_fields(tmp_path, tiny_config, make
     run.mkdir()
     save_state(run / STATE_FILE, {"config": saved.to_json(), "step": 3})
     other = tiny_config(split_fractions=(1.0, 0.0, 0.0), d=24, rel_dim=32)
-    with pytest.raises(TrainError, match=r"d: 16 -> 24, rel_dim: 16 -> 32"):
+    with pytest.raises(TrainError, match=r"model\.d: 16 -> 24, model\.rel_dim: 16 -> 32"):
         train(other, samples, run, device="cpu", progress=False)
+    # a change to the loss or the training recipe is refused too; the run section is not
+    with pytest.raises(TrainError, match=r"\(loss\.zeta: 1\.0 -> 2\.0\)"):
+        train(tiny_config(split_fractions=(1.0, 0.0, 0.0), zeta=2.0), samples, run, device="cpu")
     # A state written by a newer version: the file and the unknown field are named.
-    newer = json.dumps({**json.loads(saved.to_json()), "future_field": 2})
+    stored = json.loads(saved.to_json())
+    newer = json.dumps({**stored, "model": {**stored["model"], "future_field": 2}})
     save_state(run / STATE_FILE, {"config": newer, "step": 3})
     with pytest.raises(CheckpointError, match=r"state\.pt.*'future_field'"):
         train(saved, samples, run, device="cpu", progress=False)

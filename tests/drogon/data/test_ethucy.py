@@ -295,7 +295,9 @@ def test_fold_config_reads_the_layout_and_checks_a_mismatch(tmp_path: Path) -> N
 
     _fixture_file(tmp_path)
     s = load_ethucy(tmp_path, "scene", "test")[0]
-    cfg = fold_config("small", "drogon-e", {"max_steps": 3}, s)
+    run = fold_config("small", "drogon-e", {"max_steps": 3}, s)
+    assert run.run.max_steps == 3
+    cfg = run.model
     assert (cfg.tau, cfg.delta, cfg.dt_s, cfg.grid_size_px, cfg.grid_res_m) == (
         8,
         12,
@@ -303,7 +305,7 @@ def test_fold_config_reads_the_layout_and_checks_a_mismatch(tmp_path: Path) -> N
         160,
         0.25,
     )
-    assert (cfg.out_step, cfg.out_res_m, cfg.max_steps) == (3, 1.0, 3)
+    assert (cfg.out_step, cfg.out_res_m) == (3, 1.0)
     # a sample rasterized at another resolution no longer fits this config
     other = load_ethucy(tmp_path, "scene", "test", EthUcyConfig(grid=BevGrid(160, 0.5)))[0]
     with pytest.raises(FoldConfigError, match=r"grid_res_m=0.25 \(the samples have 0.5\)"):
@@ -320,7 +322,9 @@ def test_fold_checkpoints_place_each_run_on_its_scene(tmp_path: Path) -> None:
     from drogon.model import Drogon
 
     _fixture_file(tmp_path)
-    model = Drogon(fold_config("small", "drogon-e", {}, load_ethucy(tmp_path, "scene", "test")[0]))
+    model = Drogon(
+        fold_config("small", "drogon-e", {}, load_ethucy(tmp_path, "scene", "test")[0]).model
+    )
     a = save_model(tmp_path / "runs" / "eth" / "model.safetensors", model, {"data": "ethucy:x#eth"})
     b = save_model(tmp_path / "loose" / "model.safetensors", model, {"data": "ethucy:x"})
     assert fold_checkpoints([str(a.parent)]) == {"eth": a}
