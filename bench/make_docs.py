@@ -596,10 +596,10 @@ def latent() -> str:
     return md_table(header, rows, "lrrrrr")
 
 
-@renderer("interpolation", HELDOUT_FILE, "heldout_interp_linear.json")
+@renderer("interpolation", "heldout_interp_hermite.json", "heldout_interp_linear.json")
 def interpolation() -> str:
     """ADE per horizon with the Hermite first segment (shipped) and with straight chords."""
-    now, linear = load(HELDOUT_FILE), load("heldout_interp_linear.json")
+    now, linear = load("heldout_interp_hermite.json"), load("heldout_interp_linear.json")
     rows = []
     for name in ("Const-Vel", "DROGON", "DROGON-Mean-20", "DROGON-Best-20", "DROGON-Prob-20"):
         for label, d in (("Hermite first segment", now), ("straight chords", linear)):
@@ -612,8 +612,9 @@ def interpolation() -> str:
             )
     header = ["predictor", "t0 to first point", "ADE 1 s", "ADE 2 s", "ADE 3 s", "ADE 4 s"]
     return md_table(header, rows, "llrrrr") + (
-        f"\n\n`{HELDOUT_FILE}` and `heldout_interp_linear.json` (the same `drogon-sim "
-        "evaluate` command before the change)."
+        "\n\n`heldout_interp_hermite.json` and `heldout_interp_linear.json`: the same "
+        "`drogon-sim evaluate` command and checkpoint, "
+        "after and before the change."
     )
 
 

@@ -1,0 +1,89 @@
+#!/usr/bin/env bash
+# Ship a training run's best checkpoint and remake every figure that depends on it.
+#
+#   nohup bench/refresh_drogon.sh > runs/refresh_drogon.log 2>&1 &
+#
+# Steps (each prints a start line; about 40 minutes on 2 idle cores, the closed-loop
+# suite being most of it):
+#   1. copy RUN/best/{model.safetensors,config.json}, RUN/splits.json and RUN/state.pt
+#      (the resume state) into CKPT;
+#   2. held-out evaluation (bench/results/heldout_drogon.json);
+#   3. latent report (merged into bench/results/latent_heldout.json) and its figure;
+#   4. the learning curve (bench/results/training_curve.json, docs/img/learning_curve.png);
+#   5. inference latency (bench_inference_v2.json, and the inference / drogon bench rows);
+#   6. the 200-episode closed-loop suite, and DROGON's row with analytic frames;
+#   7. the BEV gap with this checkpoint;
+#   8. the generated docs (bench/make_docs.py).
+# Environment:
+#   RUN      training run folder        (default runs/drogon-small-v2)
+#   CKPT     shipped checkpoint folder  (default checkpoints/drogon-small)
+#   HELDOUT  held-out samples           (default data/heldout30)
+#   SKIP     space-separated step numbers to skip, e.g. "7" without the BEV gap sets
+set -euo pipefail
+cd "$(dirname "$0")/.."
+RUN=${RUN:-runs/drogon-small-v2}
+CKPT=${CKPT:-checkpoints/drogon-small}
+HELDOUT=${HELDOUT:-data/heldout30}
+SKIP=" ${SKIP:-} "
+PY=.venv/bin/python
+DS=.venv/bin/drogon-sim
+R=bench/results
+
+step() { echo "== step $1: $2 ($(date -u +%H:%M:%S) UTC)"; }
+skip() { [[ "$SKIP" == *" $1 "* ]]; }
+
+for f in "$RUN/best/model.safetensors" "$RUN/best/config.json" "$RUN/splits.json" "$RUN/state.pt"; do
+  [ -f "$f" ] || { echo "missing $f: is $RUN a training run with a best checkpoint?" >&2; exit 2; }
+done
+[ -d "$HELDOUT" ] || { echo "missing $HELDOUT (see docs/drogon.md for the generate command)" >&2; exit 2; }
+
+if ! skip 1; then
+  step 1 "ship $RUN/best as $CKPT"
+  mkdir -p "$CKPT"
+  cp "$RUN/best/model.safetensors" "$RUN/best/config.json" "$RUN/splits.json" "$RUN/state.pt" "$CKPT/"
+fi
+if ! skip 2; then
+  step 2 "held-out evaluation"
+  $DS evaluate --ckpt "$CKPT" --ckpt checkpoints/drogon-small-v1 --data "$HELDOUT" --split all \
+    --every 5 --threads 2 --json "$R/heldout_drogon.json"
+fi
+if ! skip 3; then
+  step 3 "latent"
+  $DS latent --ckpt "$CKPT" --data "$HELDOUT" --split all --every 5 --threads 2 \
+    --json "$R/latent_current.tmp.json" --png docs/img/latent_spread.png
+  $PY - "$R/latent_current.tmp.json" "$R/latent_heldout.json" <<'EOF'
+import json, pathlib, sys
+new, merged = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
+out = json.loads(merged.read_text()) if merged.exists() else {}
+out["DROGON (current)"] = json.loads(new.read_text())
+merged.write_text(json.dumps(out, indent=1, sort_keys=True))
+new.unlink()
+EOF
+fi
+if ! skip 4; then
+  step 4 "learning curve"
+  $DS curve "$RUN" --png docs/img/learning_curve.png --json "$R/training_curve.json"
+fi
+if ! skip 5; then
+  step 5 "inference latency"
+  $PY bench/bench_inference.py --ckpt "$CKPT" --agents 16 --threads 1 --json "$R/bench_inference_v2.json"
+  $DS bench --only inference,drogon --json "$R/bench.json" --update --out "$R/bench.md"
+fi
+if ! skip 6; then
+  step 6 "closed-loop suite (200 episodes per pair) and DROGON with analytic frames"
+  $DS closed-loop --planner idm,prediction --predictor const-vel,oracle,drogon \
+    --scenarios urban-4way-signal,priority-4way --episodes 100 --seed 0 --workers 2 --samples 20 \
+    --env-config '{"time_limit_s": 40}' --by-scenario --plot docs/img/closed_loop_suite.png \
+    --json "$R/closed_loop_suite.json"
+  $DS closed-loop --planner prediction --predictor drogon --frames analytic \
+    --scenarios urban-4way-signal,priority-4way --episodes 100 --seed 0 --workers 2 --samples 20 \
+    --env-config '{"time_limit_s": 40}' --by-scenario --json "$R/closed_loop_drogon_analytic.json"
+fi
+if ! skip 7; then
+  step 7 "BEV gap"
+  $PY bench/bev_gap.py --lidar data/bevgap_lidar --analytic data/bevgap_analytic --ckpt "$CKPT" \
+    --json "$R/bev_gap.json"
+fi
+step 8 "docs"
+$PY bench/make_docs.py
+echo "refresh done ($(date -u +%H:%M:%S) UTC)"
