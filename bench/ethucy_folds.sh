@@ -11,6 +11,8 @@
 #   THREADS  torch CPU threads         (default 2)
 #   RESULTS  table stem                (default bench/results/ethucy_drogon_e -> .json, .md)
 #   FIGURE   samples figure            (default docs/img/ethucy_samples.png)
+#   INIT_FROM start every fold from these weights (e.g. DROGON-E pretrained on synthetic
+#            pedestrians, docs/real_data.md); default: from scratch
 # Writes RUNS/<scene>/ (checkpoints, logs), RESULTS.{json,md} and FIGURE.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -21,6 +23,8 @@ RESULTS=${RESULTS:-bench/results/ethucy_drogon_e}
 FIGURE=${FIGURE:-docs/img/ethucy_samples.png}
 STEPS_SET=()
 if [ -n "${STEPS:-}" ]; then STEPS_SET=(--set "max_steps=$STEPS"); fi
+INIT_SET=()
+if [ -n "${INIT_FROM:-}" ]; then INIT_SET=(--init-from "$INIT_FROM"); fi
 mkdir -p "$RUNS" "$(dirname "$RESULTS")" "$(dirname "$FIGURE")"
 echo "ethucy folds start $(date -u)"
 for scene in eth hotel univ zara1 zara2; do
@@ -30,7 +34,7 @@ for scene in eth hotel univ zara1 zara2; do
   fi
   t0=$(date +%s)
   .venv/bin/drogon-sim train --data "ethucy:$DATA" --scene "$scene" --variant drogon-e \
-    --out "$RUNS/$scene" --threads "$THREADS" --no-progress "${STEPS_SET[@]}" \
+    --out "$RUNS/$scene" --threads "$THREADS" --no-progress "${STEPS_SET[@]}" "${INIT_SET[@]}" \
     > "$RUNS/train_$scene.log" 2>&1
   touch "$RUNS/$scene/.done"
   echo "$scene: trained in $(( $(date +%s) - t0 )) s, ending $(date -u +%H:%M:%S) UTC" \
@@ -43,7 +47,7 @@ t0=$(date +%s)
   echo "# DROGON-E on ETH/UCY (leave-one-out, obs 8 / pred 12 at 0.4 s)"
   echo
   echo "Best-of-20 minADE / minFDE per pedestrian (m); one checkpoint per fold"
-  echo "(\`bench/ethucy_folds.sh\`, $(date -u +%Y-%m-%d))."
+  echo "(\`bench/ethucy_folds.sh\`, $(date -u +%Y-%m-%d)${INIT_FROM:+, every fold started from $INIT_FROM})."
   echo
   echo '```'
   grep -v '^wrote ' "$RUNS/eval.txt"

@@ -62,9 +62,18 @@ def _threads(n: int | None) -> None:
     "--scene",
     default=None,
     help="ETH/UCY only (required there): the left-out scene of the fold to train "
-    "(eth, hotel, univ, zara1, zara2).",
+    "(eth, hotel, univ, zara1, zara2), or a scene folder of your own under PATH/datasets "
+    "(e.g. one written by `drogon-sim export --format ethucy`).",
 )
-def train_cmd(data, size, variant, overrides, out, device, threads, progress, scene):
+@click.option(
+    "--init-from",
+    "init_from",
+    default=None,
+    type=click.Path(exists=True),
+    help="Start a new run from these weights (a checkpoint or run folder of the same "
+    "architecture), e.g. a pretrained model; ignored when OUT resumes.",
+)
+def train_cmd(data, size, variant, overrides, out, device, threads, progress, scene, init_from):
     """Train DROGON (resumes from OUT/state.pt after an interruption).
 
     Under torchrun it trains with DistributedDataParallel, one process per GPU
@@ -83,7 +92,9 @@ def train_cmd(data, size, variant, overrides, out, device, threads, progress, sc
 
     _threads(threads)
     if data.startswith("ethucy:"):
-        _train_ethucy(data.split(":", 1)[1], scene, size, variant, overrides, out, device, progress)
+        _train_ethucy(
+            data.split(":", 1)[1], scene, size, variant, overrides, out, device, progress, init_from
+        )
         return
     if scene is not None:
         raise click.UsageError("--scene is for --data ethucy:PATH only")
@@ -102,15 +113,16 @@ def train_cmd(data, size, variant, overrides, out, device, threads, progress, sc
             data_spec=str(data),
             command=command,
             progress=progress,
+            init_from=init_from,
         )
-    except (TrainError, ValueError, FileNotFoundError) as exc:
+    except (TrainError, ValueError, FileNotFoundError) as exc:  # CheckpointError too
         raise click.ClickException(str(exc)) from exc
     if int(os.environ.get("RANK", "0")) == 0:
         click.echo(json.dumps({k: summary[k] for k in ("step", "model", "validation")}, indent=1))
 
 
-def _train_ethucy(path, scene, size, variant, overrides, out, device, progress) -> None:
-    """One ETH/UCY leave-one-out fold (see ``train_cmd``)."""
+def _train_ethucy(path, scene, size, variant, overrides, out, device, progress, init_from) -> None:
+    """One ETH/UCY leave-one-out fold, or a scene folder of one's own (see ``train_cmd``)."""
     from drogon.config import parse_overrides
     from drogon.data.ethucy import ETHUCY_SCENES
     from drogon.data.protocol import fold_config, fold_data_spec, load_fold
@@ -120,8 +132,6 @@ def _train_ethucy(path, scene, size, variant, overrides, out, device, progress) 
         raise click.UsageError(
             f"ETH/UCY training needs --scene NAME, the left-out scene: one of {list(ETHUCY_SCENES)}"
         )
-    if scene not in ETHUCY_SCENES:
-        raise click.UsageError(f"unknown ETH/UCY scene {scene!r}; known: {list(ETHUCY_SCENES)}")
     try:
         fold = load_fold(path, scene)
         cfg = fold_config(size, variant, parse_overrides(list(overrides)), fold[0])
@@ -139,8 +149,9 @@ def _train_ethucy(path, scene, size, variant, overrides, out, device, progress) 
             command=command,
             progress=progress,
             splits=fold.splits,
+            init_from=init_from,
         )
-    except (TrainError, ValueError, FileNotFoundError) as exc:
+    except (TrainError, ValueError, FileNotFoundError) as exc:  # CheckpointError too
         raise click.ClickException(str(exc)) from exc
     click.echo(json.dumps({k: summary[k] for k in ("step", "model", "validation")}, indent=1))
 

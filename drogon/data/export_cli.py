@@ -1,6 +1,7 @@
-"""``drogon-sim export --format h3d``: a synthetic dataset in the H3D/HID layout.
+"""``drogon-sim export``: a synthetic dataset in a real dataset's layout.
 
-Each (episode, ego) becomes one ``scenario_NNN`` folder: per frame the ego's
+``--format ethucy``: the pedestrians, as ETH/UCY text files
+(:mod:`drogon.data.ethucy_export`). ``--format h3d``: each (episode, ego) becomes one ``scenario_NNN`` folder: per frame the ego's
 simulated HDL-64E cloud (PLY, sensor frame, fields x y z radius confidence with
 ``radius`` = intensity as in H3D), the labels of every other agent in the sensor
 frame, odometry and GPS; plus ``zones.json`` and ``drivable_polygons.json`` of
@@ -88,20 +89,44 @@ def _mount_height(cfg) -> float:
 
 @click.command("export")
 @click.argument("dataset", type=click.Path(exists=True, file_okay=False))
-@click.option("--format", "fmt", type=click.Choice(["h3d"]), default="h3d", show_default=True)
+@click.option(
+    "--format", "fmt", type=click.Choice(["h3d", "ethucy"]), default="h3d", show_default=True
+)
 @click.option("--out", type=click.Path(file_okay=False), required=True)
+@click.option(
+    "--scene",
+    default="synthped",
+    show_default=True,
+    help="ethucy: the scene name the files are written under (train with --scene NAME).",
+)
 @click.option(
     "--layout", type=click.Choice(["flat", "subfolder"]), default="flat", show_default=True
 )
 @click.option("--max-frames", type=int, default=None, help="At most this many frames per drive.")
 @click.option("--every", type=int, default=1, show_default=True, help="Keep every N-th frame.")
-def export(dataset, fmt, out, layout, max_frames, every) -> None:
-    """Write a synthetic dataset in the H3D/HID layout (PLY clouds, labels, odometry).
+def export(dataset, fmt, out, scene, layout, max_frames, every) -> None:
+    """Write a synthetic dataset in the H3D/HID layout (PLY clouds, labels, odometry), or
+    its pedestrians as ETH/UCY text files (``--format ethucy``).
 
-    Example: drogon-sim export data/demo --format h3d --out data/demo_h3d --max-frames 100
+    Examples: drogon-sim export data/demo --format h3d --out data/demo_h3d --max-frames 100;
+    drogon-sim export data/synth150 --format ethucy --out data/synthped
     """
     from sim.dataset import DatasetError
 
+    if fmt == "ethucy":
+        from drogon.data.ethucy_export import export_ethucy
+
+        try:
+            res = export_ethucy(dataset, out, name=scene)
+        except (DatasetError, ValueError) as exc:
+            raise click.ClickException(str(exc)) from exc
+        for split, files in res.files.items():
+            click.echo(
+                f"{split}: {len(files)} files, {res.pedestrians[split]} pedestrians in "
+                f"{Path(out) / 'datasets' / scene / split}"
+            )
+        click.echo(f"{res.episodes_without_pedestrians} episodes without pedestrians")
+        return
     try:
         dirs = export_h3d(dataset, out, layout=layout, max_frames=max_frames, every=every)
     except (DatasetError, ValueError) as exc:

@@ -360,9 +360,15 @@ class FoldSamples(Sequence):
 
 
 def load_fold(path: str | Path, scene: str, config: EthUcyConfig | None = None) -> FoldSamples:
-    """The train + val windows of the fold that leaves ``scene`` out."""
-    if scene not in ETHUCY_SCENES:
-        raise ValueError(f"unknown ETH/UCY scene {scene!r}; known: {list(ETHUCY_SCENES)}")
+    """The train + val windows of the fold that leaves ``scene`` out, or of a scene folder
+    of one's own (``PATH/datasets/<scene>/{train,val}``, e.g. synthetic pedestrians written
+    by ``drogon-sim export --format ethucy``)."""
+    own = any((Path(path) / base / scene).is_dir() for base in (".", "datasets"))
+    if scene not in ETHUCY_SCENES and not own:
+        raise ValueError(
+            f"unknown ETH/UCY scene {scene!r}: not one of {list(ETHUCY_SCENES)} and no folder "
+            f"{Path(path) / 'datasets' / scene}"
+        )
     fold = FoldSamples(
         load_ethucy(path, scene, "train", config), load_ethucy(path, scene, "val", config)
     )
