@@ -73,7 +73,16 @@ def _threads(n: int | None) -> None:
     help="Start a new run from these weights (a checkpoint or run folder of the same "
     "architecture), e.g. a pretrained model; ignored when OUT resumes.",
 )
-def train_cmd(data, size, variant, overrides, out, device, threads, progress, scene, init_from):
+@click.option(
+    "--min-peds",
+    type=click.IntRange(1),
+    default=None,
+    help="ETH/UCY only: windows need this many complete pedestrians (default: the "
+    "protocol's, 2); 1 suits sparse synthetic pedestrians for pretraining.",
+)
+def train_cmd(
+    data, size, variant, overrides, out, device, threads, progress, scene, init_from, min_peds
+):
     """Train DROGON (resumes from OUT/state.pt after an interruption).
 
     Under torchrun it trains with DistributedDataParallel, one process per GPU
@@ -93,9 +102,20 @@ def train_cmd(data, size, variant, overrides, out, device, threads, progress, sc
     _threads(threads)
     if data.startswith("ethucy:"):
         _train_ethucy(
-            data.split(":", 1)[1], scene, size, variant, overrides, out, device, progress, init_from
+            data.split(":", 1)[1],
+            scene,
+            size,
+            variant,
+            overrides,
+            out,
+            device,
+            progress,
+            init_from,
+            min_peds,
         )
         return
+    if min_peds is not None:
+        raise click.UsageError("--min-peds is for --data ethucy:PATH only")
     if scene is not None:
         raise click.UsageError("--scene is for --data ethucy:PATH only")
     try:
@@ -121,7 +141,9 @@ def train_cmd(data, size, variant, overrides, out, device, threads, progress, sc
         click.echo(json.dumps({k: summary[k] for k in ("step", "model", "validation")}, indent=1))
 
 
-def _train_ethucy(path, scene, size, variant, overrides, out, device, progress, init_from) -> None:
+def _train_ethucy(
+    path, scene, size, variant, overrides, out, device, progress, init_from, min_peds=None
+) -> None:
     """One ETH/UCY leave-one-out fold, or a scene folder of one's own (see ``train_cmd``)."""
     from drogon.config import parse_overrides
     from drogon.data.ethucy import ETHUCY_SCENES
@@ -133,7 +155,9 @@ def _train_ethucy(path, scene, size, variant, overrides, out, device, progress, 
             f"ETH/UCY training needs --scene NAME, the left-out scene: one of {list(ETHUCY_SCENES)}"
         )
     try:
-        fold = load_fold(path, scene)
+        from drogon.data.ethucy import EthUcyConfig
+
+        fold = load_fold(path, scene, EthUcyConfig(min_peds=min_peds) if min_peds else None)
         cfg = fold_config(size, variant, parse_overrides(list(overrides)), fold[0])
     except (ValueError, FileNotFoundError) as exc:
         raise click.UsageError(str(exc)) from exc

@@ -2,9 +2,9 @@
 
 :func:`export_ethucy` reads every shard of a ``drogon-sim generate`` folder, keeps the
 tracks of the pedestrians (SUMO persons on sidewalks and crossings), samples them every
-0.4 s (ETH/UCY's 2.5 Hz) and writes one ``frame_id ped_id x y`` file per episode, frame
-ids in steps of 10 and positions in metres in the world frame, as the Social-STGCNN copy
-of ETH/UCY has them. The files go to the leave-one-out layout the ETH/UCY reader knows,
+0.4 s (ETH/UCY's 2.5 Hz) and writes ``frame_id ped_id x y`` files, one per episode and
+24 m tile of the ground (:func:`pedestrian_rows`), frame ids in steps of 10 and positions
+in metres in the world frame, as the Social-STGCNN copy of ETH/UCY has them. The files go to the leave-one-out layout the ETH/UCY reader knows,
 ``OUT/datasets/NAME/{train,val,test}/``, split by intersection with the same rule as
 DROGON's own split (:func:`drogon.splits.split_of`), so that
 
@@ -28,6 +28,8 @@ from sim.conventions import DT_S, AgentClass
 
 FRAME_ID_STEP = 10
 """Frame-id step between annotations in the written files (as ETH/UCY's)."""
+TILE_M = 24.0
+"""Side of the ground tiles that get a file each (see :func:`pedestrian_rows`)."""
 
 
 @dataclass
@@ -45,18 +47,38 @@ class EthUcyExport:
     episodes_without_pedestrians: int = 0
 
 
-def pedestrian_rows(tracks, every: int) -> str:
-    """The ``frame_id ped_id x y`` lines of one episode's pedestrians, every ``every``-th
-    10 Hz frame (frame id ``FRAME_ID_STEP * k`` for the k-th kept frame). Empty if none."""
+def pedestrian_rows(tracks, every: int, tile_m: float = TILE_M) -> dict[tuple[int, int], str]:
+    """The ``frame_id ped_id x y`` lines of one episode's pedestrians, by square tile of
+    the ground (``tile_m`` wide), every ``every``-th 10 Hz frame (frame id
+    ``FRAME_ID_STEP * k`` for the k-th kept frame).
+
+    An ETH/UCY window is drawn around the mean position of its pedestrians, on a 40 m
+    grid; SUMO's pedestrians walk the whole length of the arms, far more than that apart.
+    So each tile gets its own file, and each stretch of a pedestrian's track inside one
+    tile is a pedestrian of its own there (ids count up per episode).
+
+    Returns:
+        ``{(tile_x, tile_y): text}``, empty if the episode has no pedestrians.
+    """
     peds = np.flatnonzero(np.asarray(tracks.agent_class) == int(AgentClass.PEDESTRIAN))
-    lines = []
-    frames = range(0, tracks.num_frames, every)
-    for k, f in enumerate(frames):
-        for pid, row in enumerate(peds, start=1):
-            if tracks.valid[row, f]:
-                x, y = tracks.xyz_m[row, f, :2]
-                lines.append(f"{FRAME_ID_STEP * k:.1f}\t{pid:.1f}\t{x:.3f}\t{y:.3f}")
-    return "\n".join(lines) + ("\n" if lines else "")
+    frames = np.arange(0, tracks.num_frames, every)
+    rows: dict[tuple[int, int], list[tuple[int, int, float, float]]] = {}
+    next_id = 1
+    for row in peds:
+        prev_tile, pid = None, 0
+        for k, f in enumerate(frames):
+            if not tracks.valid[row, f]:
+                prev_tile = None
+                continue
+            x, y = (float(v) for v in tracks.xyz_m[row, f, :2])
+            tile = (int(np.floor(x / tile_m)), int(np.floor(y / tile_m)))
+            if tile != prev_tile:  # a new stretch: a new pedestrian id
+                pid, next_id, prev_tile = next_id, next_id + 1, tile
+            rows.setdefault(tile, []).append((FRAME_ID_STEP * k, pid, x, y))
+    return {
+        tile: "".join(f"{fr:.1f}\t{pid:.1f}\t{x:.3f}\t{y:.3f}\n" for fr, pid, x, y in sorted(r))
+        for tile, r in sorted(rows.items())
+    }
 
 
 def export_ethucy(
@@ -96,21 +118,17 @@ def export_ethucy(
         if side is None:
             raise ValueError(f"shard {path} is not usable: {why}")
         tracks = read_tracks(path)
-        text = pedestrian_rows(tracks, every)
-        if not text:
+        by_tile = pedestrian_rows(tracks, every)
+        if not by_tile:
             result.episodes_without_pedestrians += 1
             continue
         split = split_of(str(ep["scenario"]), split_seed, fractions)
-        dest = (
-            out
-            / "datasets"
-            / name
-            / split
-            / f"{ep['scenario']}_{shard_name(int(ep['episode']))}.txt"
-        )
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(dest, text)
-        result.files[split].append(dest)
+        stem = f"{ep['scenario']}_{shard_name(int(ep['episode']))}"
+        for (tx, ty), text in by_tile.items():
+            dest = out / "datasets" / name / split / f"{stem}_tile{tx:+d}{ty:+d}.txt"
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(dest, text)
+            result.files[split].append(dest)
         peds = np.asarray(tracks.agent_class) == int(AgentClass.PEDESTRIAN)
         result.pedestrians[split] += int((peds & tracks.valid[:, ::every].any(axis=1)).sum())
     return result

@@ -47,20 +47,30 @@ def _tracks(frames: int = 48) -> Tracks:
     )
 
 
-def test_pedestrians_are_written_every_fourth_frame_and_read_back(tmp_path):
+def test_pedestrians_are_written_by_tile_every_fourth_frame_and_read_back(tmp_path):
     tr = _tracks()
-    path = tmp_path / "ep.txt"
-    path.write_text(pedestrian_rows(tr, 4))
+    by_tile = pedestrian_rows(tr, 4, tile_m=24.0)
+    # p1 walks inside tile (0, -1); p2 starts in (-1, 0) and crosses y = 0 into (-1, -1)
+    assert sorted(by_tile) == [(-1, -1), (-1, 0), (0, -1)]
+    path = tmp_path / "p1.txt"
+    path.write_text(by_tile[(0, -1)])
     peds = read_ethucy_file(path)
     assert peds.frame_step == FRAME_ID_STEP and peds.frame0 == 0
-    assert peds.ped_ids.tolist() == [1, 2]  # the car is left out
+    assert peds.ped_ids.tolist() == [1]  # the car is left out
     assert peds.num_frames == 12  # 48 frames at 10 Hz -> 12 at 2.5 Hz
     np.testing.assert_allclose(peds.xy_m[0, :, 0], tr.xyz_m[1, ::4, 0], atol=1e-3)
-    np.testing.assert_allclose(peds.xy_m[1, 2:, 1], tr.xyz_m[2, 8::4, 1], atol=1e-3)
-    assert peds.valid[1].tolist() == [False, False] + [True] * 10
+    # p2's two stretches are two pedestrians, each in its own tile's file
+    before, after = (tmp_path / "a.txt"), (tmp_path / "b.txt")
+    before.write_text(by_tile[(-1, 0)])
+    after.write_text(by_tile[(-1, -1)])
+    a, b = read_ethucy_file(before), read_ethucy_file(after)
+    assert a.ped_ids.tolist() == [2] and b.ped_ids.tolist() == [3]
+    assert a.frame0 == 2 * FRAME_ID_STEP  # p2 appears at 10 Hz frame 8 = the third kept frame
+    assert (a.xy_m[0, a.valid[0], 1] >= 0).all() and (b.xy_m[0, b.valid[0], 1] < 0).all()
+    np.testing.assert_allclose(b.xy_m[0, -1], tr.xyz_m[2, 44, :2], atol=1e-3)
     no_peds = _tracks()
     no_peds.agent_class[:] = AgentClass.CAR
-    assert pedestrian_rows(no_peds, 4) == ""
+    assert pedestrian_rows(no_peds, 4) == {}
 
 
 def test_a_bad_scene_name_is_refused(tmp_path):
@@ -93,7 +103,7 @@ def test_generate_export_pretrain_and_start_a_fold_from_it(tmp_path):
         Path(written[0]).read_text()
     )
     pre = tmp_path / "runs" / "pre"
-    args = ["train", "--data", f"ethucy:{tmp_path / 'peds'}", "--scene", "synth"]
+    args = ["train", "--data", f"ethucy:{tmp_path / 'peds'}", "--scene", "synth", "--min-peds", "1"]
     r = CliRunner().invoke(main, [*args, "--variant", "drogon-e", "--out", str(pre), *FAST])
     assert r.exit_code == 0, r.output
     assert json.loads(r.output)["step"] == 2
@@ -109,3 +119,8 @@ def test_generate_export_pretrain_and_start_a_fold_from_it(tmp_path):
     assert read_metadata(ft)[1]["init_from"] == str(pre)
     r = CliRunner().invoke(main, [*args[:4], "nope", "--out", str(tmp_path / "x"), *FAST])
     assert r.exit_code == 2 and "unknown ETH/UCY scene 'nope'" in r.output
+    r = CliRunner().invoke(
+        main,
+        ["train", "--data", str(tmp_path / "ds"), "--min-peds", "1", "--out", str(tmp_path / "y")],
+    )
+    assert r.exit_code == 2 and "--min-peds is for --data ethucy:PATH only" in r.output
