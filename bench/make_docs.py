@@ -365,6 +365,35 @@ def ethucy() -> str:
     return md_table(["scene", *names, "pedestrians"], rows, "l" + "r" * (len(names) + 1))
 
 
+@renderer("ethucy_pretrain", "ethucy_drogon_e.json", "ethucy_finetuned.json")
+def ethucy_pretrain() -> str:
+    """Each ETH/UCY fold trained from scratch and from DROGON-E pretrained on synthetic
+    pedestrians, the same steps; minADE / minFDE of the best of 20 (m)."""
+    scratch, tuned = load("ethucy_drogon_e.json"), load("ethucy_finetuned.json")
+    col = next(n for n in scratch["columns"] if n.startswith("DROGON"))
+    a = {r["scene"]: r for r in scratch["columns"][col]}
+    b = {r["scene"]: r for r in tuned["columns"][col]}
+    cv = {r["scene"]: r for r in scratch["columns"]["Const-Vel"]}
+    rows = [
+        [
+            scene,
+            pair(a[scene]["ade_m"], a[scene]["fde_m"]),
+            pair(b[scene]["ade_m"], b[scene]["fde_m"]),
+            pair(cv[scene]["ade_m"], cv[scene]["fde_m"]),
+        ]
+        for scene in a
+    ]
+    rows.append(["average in the paper (DROGON)", "-", "-", "-"])
+    rows[-1][1] = pair(*PAPER_ETHUCY_AVG_M)
+    header = [
+        "scene",
+        f"{col}, from scratch",
+        f"{col}, pretrained on synthetic pedestrians",
+        "Const-Vel",
+    ]
+    return md_table(header, rows, "lrrr")
+
+
 @renderer("closed_loop", "closed_loop_suite.json")
 def closed_loop() -> str:
     """Planners x predictors, both presets together."""
