@@ -383,8 +383,7 @@ def ethucy_pretrain() -> str:
         ]
         for scene in a
     ]
-    rows.append(["average in the paper (DROGON)", "-", "-", "-"])
-    rows[-1][1] = pair(*PAPER_ETHUCY_AVG_M)
+    rows.append(["average in the paper (DROGON)", pair(*PAPER_ETHUCY_AVG_M), "-", "-"])
     header = [
         "scene",
         f"{col}, from scratch",

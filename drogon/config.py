@@ -304,9 +304,7 @@ class ModelConfig(_Section):
         own = {f.name for f in dataclasses.fields(cls)}
         other = set(FIELD_SECTION) - own
         data = {k: v for k, v in data.items() if k not in other}
-        return cls.from_dict(
-            {**{k: v for k, v in LEGACY_DEFAULTS.items() if k not in data}, **data}, where
-        )
+        return cls.from_dict({**LEGACY_DEFAULTS, **data}, where)
 
 
 @dataclass(frozen=True)
@@ -565,14 +563,10 @@ class DrogonConfig:
         an earlier version lacked take the value that reproduces its model
         (:data:`LEGACY_DEFAULTS`), others the default."""
         data = json.loads(text)
-        if isinstance(data, dict) and not all(k in SECTIONS for k in data):  # flat, older
-            data = {**{k: v for k, v in LEGACY_DEFAULTS.items() if k not in data}, **data}
+        if isinstance(data, dict) and not any(k in SECTIONS for k in data):  # flat, older
+            data = {**LEGACY_DEFAULTS, **data}
         elif isinstance(data, dict) and isinstance(data.get("model"), dict):
-            model = data["model"]
-            data = {
-                **data,
-                "model": {**{k: v for k, v in LEGACY_DEFAULTS.items() if k not in model}, **model},
-            }
+            data = {**data, "model": {**LEGACY_DEFAULTS, **data["model"]}}
         return cls.from_dict(data)
 
 
