@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+from pathlib import Path
 
 import click
 
@@ -25,6 +26,36 @@ def _drogon_kwargs(checkpoint: str | None, frames: str | None) -> dict:
     if frames:
         kw["bev"] = frames
     return {"drogon": kw} if kw else {}
+
+
+def _planner_kwargs(planner_config: str | None, policy_path: str | None) -> dict:
+    """``--planner-config`` and ``--policy`` -> ``SuiteConfig.planner_kwargs``, each
+    planner built once here so that a bad name or field fails before any episode."""
+    from envs.planners import PLANNERS, make_planner
+
+    try:
+        given = json.loads(planner_config) if planner_config else {}
+    except json.JSONDecodeError as exc:
+        raise click.UsageError(f"--planner-config is not valid JSON: {exc}") from None
+    if not isinstance(given, dict) or not all(isinstance(v, dict) for v in given.values()):
+        raise click.UsageError(
+            '--planner-config must be a JSON object of objects, e.g. \'{"prediction": '
+            '{"max_risk": 0.2}}\''
+        )
+    out = {name: dict(kw) for name, kw in given.items()}
+    for name, kw in out.items():
+        if name not in PLANNERS:
+            raise click.UsageError(
+                f"--planner-config: unknown planner {name!r}; known: {sorted(PLANNERS)}"
+            )
+        if name != "policy":
+            try:
+                make_planner(name, **kw)
+            except (TypeError, ValueError) as exc:
+                raise click.UsageError(f"--planner-config: {exc}") from None
+    if policy_path:
+        out.setdefault("policy", {})["path"] = policy_path
+    return out
 
 
 @click.command("closed-loop")
@@ -113,11 +144,23 @@ def _drogon_kwargs(checkpoint: str | None, frames: str | None) -> dict:
     help="JSON object of env config overrides, e.g. '{\"time_limit_s\": 40}'.",
 )
 @click.option(
+    "--planner-config",
+    default=None,
+    help="JSON object: per planner name, parameter overrides by field name, e.g. "
+    '\'{"prediction": {"max_risk": 0.2}}\' (envs.planners.PredictionPlannerParams, IdmParams).',
+)
+@click.option(
     "--json",
     "json_path",
     default=None,
     type=click.Path(dir_okay=False),
     help="Write all results here.",
+)
+@click.option(
+    "--update",
+    is_flag=True,
+    help="With --json FILE that exists: replace only the (planner, predictor) pairs run "
+    "now and keep the others (the settings must match).",
 )
 @click.option(
     "--video",
@@ -165,7 +208,9 @@ def closed_loop(
     frame_source,
     policy_path,
     env_config,
+    planner_config,
     json_path,
+    update,
     video_dir,
     video_episodes,
     egos,
@@ -175,13 +220,29 @@ def closed_loop(
     """Run a closed-loop suite and print the planners x predictors table (Markdown)."""
     from envs.config import ConfigError, IntersectionConfig
     from envs.scenario_source import ScenarioNotFound
-    from envs.suite import SuiteConfig, SuiteError, markdown_table, run_suite, write_json
+    from envs.suite import (
+        SuiteConfig,
+        SuiteError,
+        markdown_table,
+        merge_results,
+        run_suite,
+        write_json,
+    )
 
+    if update and not json_path:
+        raise click.UsageError("--update needs --json FILE (the results to update)")
+    previous = None
+    if update and Path(json_path).exists():
+        try:
+            previous = json.loads(Path(json_path).read_text())
+        except json.JSONDecodeError as exc:
+            raise click.UsageError(f"--update: {json_path} is not valid JSON: {exc}") from None
     try:
         env = json.loads(env_config) if env_config else {}
         if not isinstance(env, dict):
             raise click.UsageError("--env-config must be a JSON object")
         IntersectionConfig.from_dict(env, where="--env-config")  # unknown keys: before any work
+        planner_kwargs = _planner_kwargs(planner_config, policy_path)
         cfg = SuiteConfig(
             planners=_names(planners, "planner"),
             predictors=_names(predictors, "predictor"),
@@ -193,7 +254,7 @@ def closed_loop(
             horizon_steps=horizon_steps,
             env=env,
             predictor_kwargs=_drogon_kwargs(checkpoint, frame_source),
-            planner_kwargs={"policy": {"path": policy_path}} if policy_path else {},
+            planner_kwargs=planner_kwargs,
             video_dir=video_dir,
             video_episodes=video_episodes,
             egos=egos,
@@ -218,6 +279,11 @@ def closed_loop(
         raise click.ClickException(str(exc).strip("'\"")) from None
     finally:
         bar.close()
+    if previous is not None:
+        try:
+            result = merge_results(previous, result)
+        except SuiteError as exc:
+            raise click.ClickException(f"--update: {exc}; {json_path} is left as it was") from None
     click.echo(markdown_table(result["table"]))
     if by_scenario:
         click.echo("")

@@ -8,6 +8,18 @@ and brings its output to the env's convention: world frame, 10 Hz from now,
 horizon hold its last position and are marked by ``valid`` only per agent),
 intention padded to G = 5.
 
+**The grid is DROGON's domain.** Its heatmaps cover the BEV extent around the ego
+(80 m for ``small``), so it cannot place a point outside it, and it is trained and
+scored (``in-grid``) only on agents whose future stays inside. In the closed loop
+every observed agent is asked for, and about half the moving ones leave the grid
+within 4 s; DROGON's futures for them point anywhere (``bench/in_loop_accuracy.py``).
+By default (``outside_grid="const-vel"``) an agent whose constant-velocity path over
+the horizon leaves the grid (less ``grid_margin_m``) is handed over to Const-Vel, as
+a production stack keeps a learned model to the domain it was trained on;
+``outside_grid="model"`` keeps DROGON's output for every agent.
+``last_handed_over`` holds the agents handed over at the last prediction, and
+``last_model_prediction`` the model's own output for every agent (before the hand-over).
+
 The renderer of an env is kept across replans (its LiDAR scans are cached, so a 2 Hz
 replan casts only the 5 frames it has not seen). A checkpoint whose BEV settings
 differ from the env's (grid size, cell size, channels, more frames than the env's
@@ -21,7 +33,13 @@ from pathlib import Path
 import numpy as np
 
 from envs.bev import BEV_CHANNELS, DEFAULT_FRAME_SOURCE, check_frame_source
-from envs.prediction import WorldPrediction, pad_intention, resample_time
+from envs.geometry import apply
+from envs.prediction import WorldPrediction, const_vel_prediction, pad_intention, resample_time
+from sim.conventions import invert_se2
+
+OUTSIDE_GRID = ("const-vel", "model")
+"""What :class:`DrogonEnvPredictor` predicts for an agent that leaves its grid:
+Const-Vel's future, or the model's own."""
 
 
 class CheckpointMismatch(ValueError):
@@ -76,9 +94,14 @@ class DrogonEnvPredictor:
             ``lidar``, what the model is trained on).
         model: an already built :class:`drogon.model.Drogon` (instead of ``checkpoint``).
         seed: seed of the z samples (and of the LiDAR noise).
+        outside_grid: one of :data:`OUTSIDE_GRID`: ``const-vel`` hands an agent whose
+            constant-velocity path leaves the grid over to Const-Vel (see the module
+            docstring); ``model`` keeps DROGON's output.
+        grid_margin_m: the hand-over starts this far inside the grid's edge.
 
     Raises:
-        ValueError: an unknown ``bev`` (the message lists the known ones).
+        ValueError: an unknown ``bev`` or ``outside_grid`` (the message lists the
+            known ones), or a negative ``grid_margin_m``.
         CheckpointMismatch: at the first prediction in an env whose BEV settings the
             model does not match.
     """
@@ -92,10 +115,20 @@ class DrogonEnvPredictor:
         bev: str = DEFAULT_FRAME_SOURCE,
         model=None,
         seed: int = 0,
+        outside_grid: str = "const-vel",
+        grid_margin_m: float = 2.0,
     ) -> None:
         from drogon.predictor import DrogonPredictor
 
         self.bev_kind = check_frame_source(bev)
+        if outside_grid not in OUTSIDE_GRID:
+            raise ValueError(f"unknown outside_grid {outside_grid!r}; known: {list(OUTSIDE_GRID)}")
+        if not grid_margin_m >= 0.0:
+            raise ValueError(f"grid_margin_m={grid_margin_m!r}: expected a distance >= 0")
+        self.outside_grid = outside_grid
+        self.grid_margin_m = float(grid_margin_m)
+        self.last_handed_over: tuple[str, ...] = ()
+        self.last_model_prediction: WorldPrediction | None = None
         if model is not None:
             self.impl = DrogonPredictor(model, mode=mode, seed=seed)
         elif checkpoint is not None:
@@ -151,11 +184,27 @@ class DrogonEnvPredictor:
         sample = self.renderer(env).scene_sample(env, ids, self.cfg.tau)
         p = self.impl.predict(sample, k=num_samples).to_world(sample.world_from_local)
         xy, _covered = resample_time(p.trajectories_m, p.dt_s, horizon_steps)
-        return WorldPrediction(
-            ids,
-            xy.astype(np.float32),
-            p.weights.astype(np.float32),
-            pad_intention(p.intention),
-            p.valid.copy(),
-            now,
+        xy = xy.astype(np.float32)
+        weights = p.weights.astype(np.float32)
+        valid = p.valid.copy()
+        intention = pad_intention(p.intention)
+        self.last_model_prediction = WorldPrediction(
+            ids, xy.copy(), weights.copy(), intention, valid.copy(), now
         )
+        self.last_handed_over = ()
+        if self.outside_grid == "const-vel":
+            cv = const_vel_prediction(env, ids, num_samples, horizon_steps)
+            leaves = self.leaves_grid(cv.xy_m[:, 0], sample.world_from_local) & cv.valid
+            if leaves.any():
+                xy[leaves] = cv.xy_m[leaves]
+                weights[leaves] = cv.weights[leaves]
+                valid[leaves] = True
+                self.last_handed_over = tuple(v for v, o in zip(ids, leaves, strict=True) if o)
+        return WorldPrediction(ids, xy, weights, intention, valid, now)
+
+    def leaves_grid(self, paths_xy_m: np.ndarray, world_from_local: np.ndarray) -> np.ndarray:
+        """``(N,)`` True where a world-frame path ``(N, T, 2)`` comes within
+        ``grid_margin_m`` of the edge of the grid (the sample's local frame) or beyond."""
+        local = apply(invert_se2(world_from_local), np.asarray(paths_xy_m, np.float64))
+        half = 0.5 * float(self.cfg.extent_m) - self.grid_margin_m
+        return (np.abs(local) >= half).any(axis=(-1, -2))

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -99,6 +99,26 @@ class IdmParams:
     delta: float = 4.0
     max_decel_mps2: float = 8.0
     speed_limit_factor: float = 1.0
+
+
+def with_overrides(params, overrides: dict, where: str):
+    """``params`` (a frozen parameter dataclass) with the fields in ``overrides`` replaced.
+
+    JSON lists become tuples where the field is a tuple. ``where`` names the planner in
+    the error.
+
+    Raises:
+        ValueError: a key is not a field of ``params`` (the message lists the fields).
+    """
+    known = {f.name: f for f in fields(params)}
+    unknown = sorted(set(overrides) - set(known))
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {unknown} of {where}; known: {sorted(known)}")
+    conv = {
+        k: tuple(v) if isinstance(getattr(params, k), tuple) and isinstance(v, list) else v
+        for k, v in overrides.items()
+    }
+    return replace(params, **conv)
 
 
 def idm_accel(v: float, v0: float, gap_m: float | None, v_lead: float, p: IdmParams) -> float:
@@ -182,8 +202,10 @@ class IdmPlanner(Planner):
 
     name = "idm"
 
-    def __init__(self, params: IdmParams | None = None) -> None:
-        self.params = params or IdmParams()
+    def __init__(self, params: IdmParams | None = None, **overrides) -> None:
+        """``overrides``: :class:`IdmParams` fields by name (e.g. from
+        ``closed-loop --planner-config '{"idm": {"headway_s": 1.5}}'``)."""
+        self.params = with_overrides(params or IdmParams(), overrides, "planner 'idm'")
 
     def accel(self, obs: dict) -> float:
         ego = obs["ego"]
@@ -490,10 +512,25 @@ class PredictionAwarePlanner(Planner):
     needs_predictions = True
 
     def __init__(
-        self, params: PredictionPlannerParams | None = None, idm: IdmParams | None = None
+        self,
+        params: PredictionPlannerParams | None = None,
+        idm: IdmParams | None = None,
+        **overrides,
     ) -> None:
-        self.params = params or PredictionPlannerParams()
-        self.idm = IdmPlanner(idm)
+        """``overrides``: :class:`PredictionPlannerParams` or :class:`IdmParams` fields
+        by name (e.g. ``closed-loop --planner-config '{"prediction": {"max_risk": 0.2}}'``)."""
+        own = {f.name for f in fields(PredictionPlannerParams)}
+        idm_names = {f.name for f in fields(IdmParams)}
+        mine = {k: v for k, v in overrides.items() if k in own or k not in idm_names}
+        theirs = {k: v for k, v in overrides.items() if k not in mine}
+        where = "planner 'prediction' (PredictionPlannerParams and IdmParams)"
+        try:
+            self.params = with_overrides(params or PredictionPlannerParams(), mine, where)
+        except ValueError:
+            known = sorted(own | idm_names)
+            bad = sorted(set(mine) - own)
+            raise ValueError(f"unknown parameter(s) {bad} of {where}; known: {known}") from None
+        self.idm = IdmPlanner(idm, **theirs)
         self.last_risks: dict[float, float] = {}
         self.last_soon_risks: dict[float, float] = {}
         self.last_contact_risks: dict[float, float] = {}

@@ -18,10 +18,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
 
-import numpy as np
-
-from envs.prediction import NUM_ZONES, WorldPrediction, pad_intention, resample_time
-from sim.conventions import DT_S
+from envs.prediction import (
+    NUM_ZONES,
+    WorldPrediction,
+    const_vel_prediction,
+    pad_intention,
+    resample_time,
+)
 
 __all__ = [
     "DEFAULT_CHECKPOINT",
@@ -77,43 +80,10 @@ class ConstVelEnvPredictor:
     frames = "tracks"
 
     def __init__(self, history_frames: int = 5) -> None:
-        from drogon.predictor import ConstVelPredictor
-
         self.history_frames = history_frames
-        self._impl = ConstVelPredictor
-        self._cache: dict[int, object] = {}
 
     def predict(self, env, agent_ids, num_samples, horizon_steps) -> WorldPrediction:
-        from sim.sample import SceneSample
-
-        ids = tuple(agent_ids)
-        if not ids:
-            return WorldPrediction.empty(ids, num_samples, horizon_steps, env.sim.time_s)
-        tau = min(self.history_frames, env.history.max_frames)
-        xy, _, valid = env.history.tracks(list(ids), tau)
-        impl = self._cache.setdefault(
-            horizon_steps, self._impl(delta=horizon_steps, dt_s=DT_S, num_goals=NUM_ZONES)
-        )
-        n = len(ids)
-        z = np.zeros(0, np.float32)
-        scene = SceneSample(
-            bev=z,
-            static_map=z,
-            nondrivable=z,
-            past_xy_m=xy.astype(np.float32),
-            past_valid=valid,
-            future_xy_m=np.zeros((n, 0, 2), np.float32),
-            future_valid=np.zeros((n, 0), bool),
-            zone=np.zeros(n, np.int64),
-            dest_zone=np.full(n, -1, np.int64),
-            agent_class=np.zeros(n, np.int64),
-            world_from_local=np.eye(3),
-            meta={},
-        )
-        p = impl.predict(scene, k=num_samples)
-        return WorldPrediction(
-            ids, p.trajectories_m, p.weights, pad_intention(p.intention), p.valid, env.sim.time_s
-        )
+        return const_vel_prediction(env, agent_ids, num_samples, horizon_steps, self.history_frames)
 
 
 def _make_none(**_: object) -> NoPredictor:

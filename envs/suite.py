@@ -522,6 +522,54 @@ def markdown_table(table: list[dict], by_scenario: bool = False) -> str:
     return "\n".join(lines)
 
 
+MERGE_MUST_MATCH = (
+    "scenarios",
+    "episodes",
+    "seed",
+    "replan_hz",
+    "num_samples",
+    "horizon_steps",
+    "env",
+    "egos",
+)
+"""Suite settings two results must share to be merged (:func:`merge_results`)."""
+
+
+def merge_results(old: dict, new: dict) -> dict:
+    """``new``'s (planner, predictor) pairs replace theirs in ``old``; the others are kept.
+
+    The episodes of a pair depend only on the settings in :data:`MERGE_MUST_MATCH` (the
+    suite is reproducible), so a merged result equals one run of all pairs together.
+    ``config`` keeps ``old``'s with the planners and predictors of both; ``merged``
+    lists each merged run's config and pairs.
+
+    Raises:
+        SuiteError: a setting of :data:`MERGE_MUST_MATCH` differs (named).
+    """
+    a, b = old["config"], new["config"]
+    bad = [k for k in MERGE_MUST_MATCH if a.get(k) != b.get(k)]
+    if bad:
+        raise SuiteError(
+            "cannot merge suite results run with different settings: "
+            + "; ".join(f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in bad)
+        )
+    pairs = {(r["planner"], r["predictor"]) for r in new["rows"]}
+    rows = [r for r in old["rows"] if (r["planner"], r["predictor"]) not in pairs] + new["rows"]
+    key = lambda r: (r["planner"], r["predictor"], r["scenario"], r["episode"], r.get("ego", ""))  # noqa: E731
+    rows.sort(key=key)
+    union = lambda k: sorted(set(a[k]) | set(b[k]), key=lambda x: (x not in a[k], x))  # noqa: E731
+    config = {**a, "planners": union("planners"), "predictors": union("predictors")}
+    merged = [*old.get("merged", []), {"pairs": sorted(map(list, pairs)), "config": b}]
+    return {
+        "config": config,
+        "merged": merged,
+        "rows": rows,
+        "table": summarize(rows),
+        "by_scenario": summarize(rows, by_scenario=True),
+        "wall_s": round(float(old.get("wall_s", 0.0)) + float(new.get("wall_s", 0.0)), 2),
+    }
+
+
 def write_json(result: dict, path: str | Path) -> Path:
     """Write the suite result atomically."""
     path = Path(path)

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 
@@ -93,3 +94,42 @@ def test_bev_channels_are_compared(tiny_config):
     env = SimpleNamespace(config=SimpleNamespace(bev_size_px=80, bev_res_m=1.0, history_frames=10))
     assert bev_mismatches(pred.cfg, 3, env) == []
     assert bev_mismatches(pred.cfg, 4, env) == ["channels: model 4, env 3"]
+
+
+def test_agents_that_leave_the_grid_are_handed_over_to_const_vel(tiny_config, scene):
+    from envs.prediction import const_vel_prediction
+
+    env = _env(scene)
+    # "a" drives +x at 8 m/s some 33 m ahead of the grid's centre: its straight path
+    # leaves the 80 m grid within 4 s; "b" is parked well inside.
+    cv = const_vel_prediction(env, ("a", "b"), 3, 40)
+    pred = _tiny_predictor(tiny_config)
+    handed = pred.predict(env, ("a", "b"), num_samples=3, horizon_steps=40)
+    assert pred.last_handed_over == ("a",)
+    raw_pred = _tiny_predictor(tiny_config, outside_grid="model")
+    raw = raw_pred.predict(env, ("a", "b"), num_samples=3, horizon_steps=40)
+    assert raw_pred.last_handed_over == ()
+    np.testing.assert_allclose(handed.xy_m[0], cv.xy_m[0], atol=1e-5)
+    np.testing.assert_allclose(handed.weights[0], cv.weights[0])
+    assert not np.allclose(raw.xy_m[0], cv.xy_m[0], atol=0.5)  # the model's own, elsewhere
+    np.testing.assert_allclose(handed.xy_m[1], raw.xy_m[1], atol=1e-5)  # inside: DROGON's
+    assert handed.valid.all()
+
+
+def test_the_grid_edge_and_its_margin(tiny_config, scene):
+    pred = _tiny_predictor(tiny_config, grid_margin_m=2.0)  # 80 m grid: edge at 40 m
+    wfl = np.array([[0.0, -1.0, 10.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # local +x = world +y
+    paths = np.zeros((3, 2, 2))
+    paths[0, :, 0] = 10.0 + 37.0  # world x 47 = local y -37: inside
+    paths[1, 1] = (10.0, 38.5)  # local x 38.5: within the 2 m margin
+    paths[2, 1] = (10.0 - 39.0, 0.0)  # local y 39
+    np.testing.assert_array_equal(pred.leaves_grid(paths, wfl), [False, True, True])
+
+
+def test_bad_hand_over_settings_are_named(tiny_config):
+    with pytest.raises(
+        ValueError, match=r"unknown outside_grid 'drop'; known: \['const-vel', 'model'\]"
+    ):
+        _tiny_predictor(tiny_config, outside_grid="drop")
+    with pytest.raises(ValueError, match="grid_margin_m=-1.0"):
+        _tiny_predictor(tiny_config, grid_margin_m=-1.0)

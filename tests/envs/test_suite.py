@@ -35,6 +35,88 @@ def test_cli_rejects_bad_input():
     assert r.exit_code == 2 and "'rgb' is not one of 'lidar', 'analytic'" in r.output
 
 
+def test_planner_config_reaches_the_planner_and_bad_keys_are_named():
+    from envs.commands import _planner_kwargs
+    from envs.planners import make_planner
+
+    kw = _planner_kwargs('{"prediction": {"max_risk": 0.25, "headway_s": 1.5}}', "ppo.zip")
+    assert kw == {"prediction": {"max_risk": 0.25, "headway_s": 1.5}, "policy": {"path": "ppo.zip"}}
+    planner = make_planner("prediction", **kw["prediction"])
+    assert planner.params.max_risk == 0.25 and planner.idm.params.headway_s == 1.5
+    assert make_planner("prediction").params.max_risk != 0.25  # the defaults stay
+    r = CliRunner().invoke(closed_loop, ["--planner-config", '{"prediction": {"max_rsk": 1}}'])
+    assert r.exit_code == 2 and "['max_rsk']" in r.output and "'max_risk'" in r.output
+    r = CliRunner().invoke(closed_loop, ["--planner-config", '{"idm": {"max_risk": 1}}'])
+    assert r.exit_code == 2 and "of planner 'idm'" in r.output
+    r = CliRunner().invoke(closed_loop, ["--planner-config", '{"ppo": {}}'])
+    assert r.exit_code == 2 and "unknown planner 'ppo'" in r.output
+    r = CliRunner().invoke(closed_loop, ["--planner-config", '{"idm": 3}'])
+    assert r.exit_code == 2 and "JSON object of objects" in r.output
+
+
+def _result(pairs, episodes=2, collision=0.0, **cfg):
+    config = {
+        "planners": sorted({p for p, _ in pairs}),
+        "predictors": sorted({q for _, q in pairs}),
+        "scenarios": ["x"],
+        "episodes": episodes,
+        "seed": 0,
+        "replan_hz": 2.0,
+        "num_samples": 20,
+        "horizon_steps": 40,
+        "env": {},
+        "egos": 1,
+        **cfg,
+    }
+    rows = [
+        {
+            "planner": p,
+            "predictor": q,
+            "frames": "tracks",
+            "scenario": "x",
+            "episode": e,
+            "collision": collision,
+            "route_completion": 1.0,
+        }
+        for p, q in pairs
+        for e in range(episodes)
+    ]
+    return {"config": config, "rows": rows, "wall_s": 1.0}
+
+
+def test_merging_replaces_the_pairs_run_again_and_keeps_the_others():
+    from envs.suite import merge_results
+
+    old = _result([("idm", "none"), ("prediction", "const-vel"), ("prediction", "drogon")])
+    new = _result([("prediction", "drogon")], collision=1.0)
+    merged = merge_results(old, new)
+    table = {(r["planner"], r["predictor"]): r for r in merged["table"]}
+    assert set(table) == {("idm", "none"), ("prediction", "const-vel"), ("prediction", "drogon")}
+    assert table[("prediction", "drogon")]["collision"] == 1.0  # the new rows
+    assert table[("prediction", "const-vel")]["collision"] == 0.0  # the old ones kept
+    assert len(merged["rows"]) == 6 and merged["wall_s"] == 2.0
+    assert merged["merged"][0]["pairs"] == [["prediction", "drogon"]]
+    with pytest.raises(SuiteError, match=r"episodes: 2 -> 3"):
+        merge_results(old, _result([("prediction", "drogon")], episodes=3))
+
+
+def test_update_refuses_a_mismatch_and_leaves_the_file(tmp_path, monkeypatch):
+    import envs.suite as suite
+
+    path = tmp_path / "suite.json"
+    path.write_text(json.dumps(_result([("idm", "none")], episodes=5)))
+    before = path.read_text()
+    monkeypatch.setattr(
+        suite, "run_suite", lambda cfg, **kw: _result([("idm", "none")], episodes=1)
+    )
+    args = ["--planner", "idm", "--predictor", "none", "--scenarios", "x", "--episodes", "1"]
+    r = CliRunner().invoke(closed_loop, [*args, "--json", str(path), "--update"])
+    assert r.exit_code == 1 and "episodes: 5 -> 1" in r.output and "left as it was" in r.output
+    assert path.read_text() == before
+    r = CliRunner().invoke(closed_loop, [*args, "--update"])
+    assert r.exit_code == 2 and "--update needs --json FILE" in r.output
+
+
 def test_frames_and_checkpoint_reach_the_drogon_predictor():
     from envs.commands import _drogon_kwargs
 
