@@ -51,9 +51,9 @@ def finished(run: Path, steps: int) -> bool:
     state, best = run / "state.pt", run / "best" / "model.safetensors"
     if not (state.is_file() and best.is_file()):
         return False
-    import torch
+    from drogon.checkpoint import load_state
 
-    return int(torch.load(state, map_location="cpu", weights_only=False)["step"]) >= steps
+    return int(load_state(state)["step"]) >= steps
 
 
 def _last_step(log: Path) -> str:

@@ -393,6 +393,155 @@ def ethucy_pretrain() -> str:
     return md_table(header, rows, "lrrr")
 
 
+def _mean_spread(cell: dict, digits: int = 2) -> str:
+    """``mean ± spread`` of an ablation cell (spread = half the range over seeds)."""
+    return f"{cell['mean']:.{digits}f} ± {cell['spread']:.{digits}f}"
+
+
+@renderer("ablation_seeds", "ablation_seeds.json")
+def ablation_seeds() -> str:
+    """The ablations at today's settings: mean ± half the range over seeds, held-out set."""
+    res = load("ablation_seeds.json")
+    k = res["setup"]["k"]
+    kinds = (("single", "single-modal"), (f"best{k}", f"Best-{k}"), (f"prob{k}", f"Prob-{k}"))
+    cv = res["const_vel"]
+    rows = [
+        ["Const-Vel", "single-modal"]
+        + [pair(cv["ade_m"][h], cv["fde_m"][h]) for h in HORIZONS_S]
+        + ["-"]
+    ]
+    for entry in res["variants"].values():
+        for kind, label in kinds:
+            row = entry["rows"].get(kind)
+            if row is None:
+                continue
+            cells = [
+                f"{_mean_spread(row['ade_m'][h])} / {_mean_spread(row['fde_m'][h])}"
+                for h in HORIZONS_S
+            ]
+            acc = row.get("intention_accuracy")
+            acc_cell = (
+                "-" if acc is None else f"{100 * acc['mean']:.1f} ± {100 * acc['spread']:.1f}%"
+            )
+            rows.append([entry["title"], label, *cells, acc_cell])
+    header = ["variant", "rows", *(f"ADE / FDE {h} s" for h in HORIZONS_S), "intention acc."]
+    return md_table(header, rows, "ll" + "r" * (len(HORIZONS_S) + 1))
+
+
+@renderer("ablation_orderings", "ablation_seeds.json")
+def ablation_orderings() -> str:
+    """Which of the paper's orderings hold, by the means and with the spreads apart."""
+    res = load("ablation_seeds.json")
+    k = res["setup"]["k"]
+    kinds = {"single": "", f"best{k}": f"-Best-{k}", f"prob{k}": f"-Prob-{k}"}
+
+    def name(ref: str) -> str:  # "drogon/best20" -> "DROGON-Best-20"
+        variant, kind = ref.split("/")
+        return res["variants"][variant]["title"] + kinds[kind]
+
+    yes = lambda b: "yes" if b else "no"  # noqa: E731
+    rows = [
+        [o["ordering"], yes(o["holds_by_means"]), yes(o["holds_apart"])]
+        + [
+            "; ".join(
+                f"{name(p['lower'])} < {name(p['higher'])}: {yes(p['by_means'])}"
+                + (" (apart)" if p["apart"] else "")
+                for p in o["pairs"]
+            )
+        ]
+        for o in res["orderings"]
+    ]
+    setup = res["setup"]
+    table = md_table(
+        ["ordering (FDE at 4 s)", "holds by the means", "holds with the spreads apart", "pairs"],
+        rows,
+        "lll" + "l",
+    )
+    return (
+        table + f"\n\n{len(setup['seeds'])} seeds per variant, {num(setup['steps'])} steps each "
+        f"({setup['train_minutes']} min of training in all), {num(setup['agents_last_horizon'])} "
+        f"held-out agents at 4 s (every {setup['every']}th scene of {setup['heldout']})."
+    )
+
+
+@renderer("closed_loop_risk_sweep", "closed_loop_risk_sweep.json")
+def closed_loop_risk_sweep() -> str:
+    """The prediction-aware planner's ``max_risk`` swept with DROGON, Const-Vel beside it."""
+    res = load("closed_loop_risk_sweep.json")
+    setup = res["setup"]
+
+    def cells(r: dict) -> list[str]:
+        return [
+            num(int(r["episodes"])),
+            pct(r["collision"]),
+            pct(r["at_fault_collision"]),
+            pct(r["route_completion"]),
+            pct(r["comfort"]),
+            num(r["junction_blocking"], 3),
+            num(r["score"], 3),
+        ]
+
+    ref = res["reference"]
+    rows = [["const-vel", "any (one future per agent)", *cells(ref)]]
+    rows += [[setup["predictor"], num(r["max_risk"], 2), *cells(r)] for r in res["values"]]
+    header = [
+        "predictor",
+        "max_risk",
+        "episodes",
+        "collision",
+        "at-fault",
+        "completed",
+        "comfortable",
+        "blocking /ep",
+        "score",
+    ]
+    return md_table(header, rows, "llrrrrrrr") + (
+        f"\n\nSuite seed {setup['seed']} (the 200-episode suite uses seed 0), "
+        f"{setup['episodes_per_scenario']} episodes on each of {', '.join(setup['scenarios'])}, "
+        f"K = {setup['samples']}, {setup['time_limit_s']:g} s limit."
+    )
+
+
+@renderer("in_loop_accuracy", "in_loop_accuracy.json")
+def in_loop_accuracy() -> str:
+    """Predictions scored inside the closed loop: what the planner got, DROGON's own output
+    before the hand-over, Const-Vel; per group of agents, at 2 and 4 s."""
+    res = load("in_loop_accuracy.json")
+    groups = ("all", "standing", "moving, in grid", "moving, leaves grid")
+    rows = []
+    for name, by in res["summary"].items():
+        for g in groups:
+            a, b = by.get(f"{g}@2s"), by.get(f"{g}@4s")
+            if a is None or b is None:
+                continue
+            rows.append(
+                [
+                    name,
+                    g,
+                    num(a["n"]),
+                    f"{a['fde_top_m']:.2f} / {a['fde_expected_m']:.2f} / {a['fde_min_m']:.2f}",
+                    f"{b['fde_top_m']:.2f} / {b['fde_expected_m']:.2f} / {b['fde_min_m']:.2f}",
+                    pct(b["weight_far"]),
+                ]
+            )
+    setup = res["setup"]
+    header = [
+        "prediction",
+        "agents",
+        "predictions at 2 s",
+        "FDE 2 s: top / expected / best (m)",
+        "FDE 4 s: top / expected / best (m)",
+        f"weight > {setup['far_m']:g} m off at 4 s",
+    ]
+    return md_table(header, rows, "llrrrr") + (
+        f"\n\n{setup['episodes_per_scenario']} episodes on each of "
+        f"{', '.join(setup['scenarios'])} (suite seed {setup['seed']}), the prediction-aware "
+        f"planner driving on `drogon` ({setup['frames']} frames, K = {setup['samples']}); "
+        f"top: the most likely sample; expected: weight-averaged over the samples; best: of K. "
+        f"Standing: below {setup['standing_mps']} m/s when predicted."
+    )
+
+
 @renderer("closed_loop", "closed_loop_suite.json")
 def closed_loop() -> str:
     """Planners x predictors, both presets together."""
