@@ -472,7 +472,7 @@ def closed_loop_risk_sweep() -> str:
 
     def cells(r: dict) -> list[str]:
         return [
-            num(int(r["episodes"])),
+            str(int(r["episodes"])),
             pct(r["collision"]),
             pct(r["at_fault_collision"]),
             pct(r["route_completion"]),
@@ -540,6 +540,53 @@ def in_loop_accuracy() -> str:
         f"top: the most likely sample; expected: weight-averaged over the samples; best: of K. "
         f"Standing: below {setup['standing_mps']} m/s when predicted."
     )
+
+
+MARGIN_RUNS = {0.5: "closed_loop_margin_0.5.json", 0.75: "closed_loop_margin_0.75.json"}
+"""``safety_margin_m`` -> the suite JSON run with it (seed 1, 25 episodes per preset)."""
+
+
+@renderer("closed_loop_margin", "closed_loop_risk_sweep.json", *MARGIN_RUNS.values())
+def closed_loop_margin() -> str:
+    """The planner's safety margin with Const-Vel and DROGON on the risk sweep's episodes;
+    the default margin (1 m) is the risk sweep's default row and reference."""
+    sweep = load("closed_loop_risk_sweep.json")
+    default = next(r for r in sweep["values"] if abs(r["max_risk"] - 0.1) < 1e-9)
+    rows_by_margin = {1.0: {"const-vel": sweep["reference"], "drogon": default}}
+    for margin, name in MARGIN_RUNS.items():
+        res = load(name)
+        if res["config"]["seed"] != sweep["setup"]["seed"]:
+            raise ValueError(
+                f"{name}: suite seed {res['config']['seed']}, the sweep's is {sweep['setup']['seed']}"
+            )
+        rows_by_margin[margin] = {r["predictor"]: r for r in res["table"]}
+    rows = []
+    for margin in sorted(rows_by_margin):
+        for pred in ("const-vel", "drogon"):
+            r = rows_by_margin[margin][pred]
+            rows.append(
+                [
+                    f"{margin:g} m" + (" (default)" if margin == 1.0 else ""),
+                    pred,
+                    str(int(r["episodes"])),
+                    pct(r["collision"]),
+                    pct(r["at_fault_collision"]),
+                    pct(r["route_completion"]),
+                    pct(r["comfort"]),
+                    num(r["score"], 3),
+                ]
+            )
+    header = [
+        "safety margin",
+        "predictor",
+        "episodes",
+        "collision",
+        "at-fault",
+        "completed",
+        "comfortable",
+        "score",
+    ]
+    return md_table(header, rows, "llrrrrrr")
 
 
 @renderer("closed_loop", "closed_loop_suite.json")
