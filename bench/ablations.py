@@ -110,8 +110,6 @@ def train_all(args, jobs: list[tuple[str, int]]) -> None:
                 "--set",
                 "log_every=50",
             ]
-            if variant == "drogon-e":
-                raise SystemExit("drogon-e needs grid-goal samples; leave it out of --variants")
             log = run / "train.log"
             print(f"ablations: start {run.name} ({' '.join(cmd[1:])})", flush=True)
             running[run.name] = (
@@ -153,11 +151,6 @@ def evaluate_all(args, jobs: list[tuple[str, int]]) -> dict:
         )
     print(f"ablations: evaluating {len(methods)} rows on {len(samples)} scenes", flush=True)
     return evaluate(methods, samples)
-
-
-def _last(entry: dict, metric: str) -> float:
-    h = max(entry[metric], key=float)
-    return float(entry[metric][h])
 
 
 def aggregate(raw: dict, variants: list[str], seeds: list[int], k: int) -> dict:
@@ -267,6 +260,8 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown:
         ap.error(f"unknown variant(s) {unknown}; known: {sorted(VARIANTS)}")
+    if "drogon-e" in variants:
+        ap.error("drogon-e needs grid-goal samples (ETH/UCY); leave it out of --variants")
     try:
         seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     except ValueError:

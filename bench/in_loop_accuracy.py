@@ -115,12 +115,6 @@ def run_episode(env, planner, driver, seed: int, horizon: int):
             return records, positions, info
 
 
-def driver_checkpoint(driver) -> str:
-    from envs.predictors import DEFAULT_CHECKPOINT
-
-    return str(getattr(driver, "checkpoint", None) or DEFAULT_CHECKPOINT.relative_to(ROOT))
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -139,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import envs  # noqa: F401
     from envs.planners import make_planner
-    from envs.predictors import make_env_predictor
+    from envs.predictors import DEFAULT_CHECKPOINT, make_env_predictor
     from envs.suite import episode_seed, resolve_roots
     from envs.wrappers import PredictionObservation
     from scenarios.atomic import atomic_write_text
@@ -210,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
         "setup": {
             "driver": "drogon",
             "frames": driver.frames,
-            "checkpoint": str(driver_checkpoint(driver)),
+            "checkpoint": str(DEFAULT_CHECKPOINT.relative_to(ROOT)),
             "scenarios": list(scenarios),
             "episodes_per_scenario": args.episodes,
             "seed": args.seed,

@@ -464,38 +464,40 @@ def ablation_orderings() -> str:
     )
 
 
+SWEEP_COLUMNS = (
+    "episodes",
+    "collision",
+    "at-fault",
+    "completed",
+    "comfortable",
+    "blocking /ep",
+    "score",
+)
+"""The metric columns of the planner-parameter sweeps (:func:`sweep_cells`)."""
+
+
+def sweep_cells(r: dict) -> list[str]:
+    """One suite table row's :data:`SWEEP_COLUMNS` cells."""
+    return [
+        str(int(r["episodes"])),
+        pct(r["collision"]),
+        pct(r["at_fault_collision"]),
+        pct(r["route_completion"]),
+        pct(r["comfort"]),
+        num(r["junction_blocking"], 3),
+        num(r["score"], 3),
+    ]
+
+
 @renderer("closed_loop_risk_sweep", "closed_loop_risk_sweep.json")
 def closed_loop_risk_sweep() -> str:
     """The prediction-aware planner's ``max_risk`` swept with DROGON, Const-Vel beside it."""
     res = load("closed_loop_risk_sweep.json")
     setup = res["setup"]
-
-    def cells(r: dict) -> list[str]:
-        return [
-            str(int(r["episodes"])),
-            pct(r["collision"]),
-            pct(r["at_fault_collision"]),
-            pct(r["route_completion"]),
-            pct(r["comfort"]),
-            num(r["junction_blocking"], 3),
-            num(r["score"], 3),
-        ]
-
-    ref = res["reference"]
-    rows = [["const-vel", "any (one future per agent)", *cells(ref)]]
-    rows += [[setup["predictor"], num(r["max_risk"], 2), *cells(r)] for r in res["values"]]
-    header = [
-        "predictor",
-        "max_risk",
-        "episodes",
-        "collision",
-        "at-fault",
-        "completed",
-        "comfortable",
-        "blocking /ep",
-        "score",
-    ]
-    return md_table(header, rows, "llrrrrrrr") + (
+    rows = [["const-vel", "any (one future per agent)", *sweep_cells(res["reference"])]]
+    rows += [[setup["predictor"], num(r["max_risk"], 2), *sweep_cells(r)] for r in res["values"]]
+    header = ["predictor", "max_risk", *SWEEP_COLUMNS]
+    return md_table(header, rows, "ll" + "r" * len(SWEEP_COLUMNS)) + (
         f"\n\nSuite seed {setup['seed']} (the 200-episode suite uses seed 0), "
         f"{setup['episodes_per_scenario']} episodes on each of {', '.join(setup['scenarios'])}, "
         f"K = {setup['samples']}, {setup['time_limit_s']:g} s limit."
@@ -549,10 +551,14 @@ MARGIN_RUNS = {0.5: "closed_loop_margin_0.5.json", 0.75: "closed_loop_margin_0.7
 @renderer("closed_loop_margin", "closed_loop_risk_sweep.json", *MARGIN_RUNS.values())
 def closed_loop_margin() -> str:
     """The planner's safety margin with Const-Vel and DROGON on the risk sweep's episodes;
-    the default margin (1 m) is the risk sweep's default row and reference."""
+    the default margin is the risk sweep's default row (default ``max_risk``) and reference."""
+    from envs.planners import PredictionPlannerParams
+
+    defaults = PredictionPlannerParams()
     sweep = load("closed_loop_risk_sweep.json")
-    default = next(r for r in sweep["values"] if abs(r["max_risk"] - 0.1) < 1e-9)
-    rows_by_margin = {1.0: {"const-vel": sweep["reference"], "drogon": default}}
+    default = next(r for r in sweep["values"] if abs(r["max_risk"] - defaults.max_risk) < 1e-9)
+    base = defaults.safety_margin_m
+    rows_by_margin = {base: {"const-vel": sweep["reference"], "drogon": default}}
     for margin, name in MARGIN_RUNS.items():
         res = load(name)
         if res["config"]["seed"] != sweep["setup"]["seed"]:
@@ -564,29 +570,10 @@ def closed_loop_margin() -> str:
     for margin in sorted(rows_by_margin):
         for pred in ("const-vel", "drogon"):
             r = rows_by_margin[margin][pred]
-            rows.append(
-                [
-                    f"{margin:g} m" + (" (default)" if margin == 1.0 else ""),
-                    pred,
-                    str(int(r["episodes"])),
-                    pct(r["collision"]),
-                    pct(r["at_fault_collision"]),
-                    pct(r["route_completion"]),
-                    pct(r["comfort"]),
-                    num(r["score"], 3),
-                ]
-            )
-    header = [
-        "safety margin",
-        "predictor",
-        "episodes",
-        "collision",
-        "at-fault",
-        "completed",
-        "comfortable",
-        "score",
-    ]
-    return md_table(header, rows, "llrrrrrr")
+            label = f"{margin:g} m" + (" (default)" if margin == base else "")
+            rows.append([label, pred, *sweep_cells(r)])
+    header = ["safety margin", "predictor", *SWEEP_COLUMNS]
+    return md_table(header, rows, "ll" + "r" * len(SWEEP_COLUMNS))
 
 
 @renderer("closed_loop", "closed_loop_suite.json")

@@ -184,23 +184,25 @@ class DrogonEnvPredictor:
         sample = self.renderer(env).scene_sample(env, ids, self.cfg.tau)
         p = self.impl.predict(sample, k=num_samples).to_world(sample.world_from_local)
         xy, _covered = resample_time(p.trajectories_m, p.dt_s, horizon_steps)
-        xy = xy.astype(np.float32)
-        weights = p.weights.astype(np.float32)
-        valid = p.valid.copy()
-        intention = pad_intention(p.intention)
-        self.last_model_prediction = WorldPrediction(
-            ids, xy.copy(), weights.copy(), intention, valid.copy(), now
+        model = WorldPrediction(
+            ids,
+            xy.astype(np.float32),
+            p.weights.astype(np.float32),
+            pad_intention(p.intention),
+            p.valid.copy(),
+            now,
         )
-        self.last_handed_over = ()
-        if self.outside_grid == "const-vel":
-            cv = const_vel_prediction(env, ids, num_samples, horizon_steps)
-            leaves = self.leaves_grid(cv.xy_m[:, 0], sample.world_from_local) & cv.valid
-            if leaves.any():
-                xy[leaves] = cv.xy_m[leaves]
-                weights[leaves] = cv.weights[leaves]
-                valid[leaves] = True
-                self.last_handed_over = tuple(v for v, o in zip(ids, leaves, strict=True) if o)
-        return WorldPrediction(ids, xy, weights, intention, valid, now)
+        self.last_model_prediction, self.last_handed_over = model, ()
+        if self.outside_grid == "model":
+            return model
+        cv = const_vel_prediction(env, ids, num_samples, horizon_steps)
+        leaves = self.leaves_grid(cv.xy_m[:, 0], sample.world_from_local) & cv.valid
+        if not leaves.any():
+            return model
+        xy, weights, valid = model.xy_m.copy(), model.weights.copy(), model.valid.copy()
+        xy[leaves], weights[leaves], valid[leaves] = cv.xy_m[leaves], cv.weights[leaves], True
+        self.last_handed_over = tuple(v for v, o in zip(ids, leaves, strict=True) if o)
+        return WorldPrediction(ids, xy, weights, model.intention, valid, now)
 
     def leaves_grid(self, paths_xy_m: np.ndarray, world_from_local: np.ndarray) -> np.ndarray:
         """``(N,)`` True where a world-frame path ``(N, T, 2)`` comes within

@@ -521,16 +521,17 @@ class PredictionAwarePlanner(Planner):
         by name (e.g. ``closed-loop --planner-config '{"prediction": {"max_risk": 0.2}}'``)."""
         own = {f.name for f in fields(PredictionPlannerParams)}
         idm_names = {f.name for f in fields(IdmParams)}
-        mine = {k: v for k, v in overrides.items() if k in own or k not in idm_names}
-        theirs = {k: v for k, v in overrides.items() if k not in mine}
-        where = "planner 'prediction' (PredictionPlannerParams and IdmParams)"
-        try:
-            self.params = with_overrides(params or PredictionPlannerParams(), mine, where)
-        except ValueError:
-            known = sorted(own | idm_names)
-            bad = sorted(set(mine) - own)
-            raise ValueError(f"unknown parameter(s) {bad} of {where}; known: {known}") from None
-        self.idm = IdmPlanner(idm, **theirs)
+        unknown = sorted(set(overrides) - own - idm_names)
+        if unknown:
+            raise ValueError(
+                f"unknown parameter(s) {unknown} of planner 'prediction' (PredictionPlannerParams"
+                f" and IdmParams); known: {sorted(own | idm_names)}"
+            )
+        mine = {k: v for k, v in overrides.items() if k in own}
+        self.params = with_overrides(
+            params or PredictionPlannerParams(), mine, "planner 'prediction'"
+        )
+        self.idm = IdmPlanner(idm, **{k: v for k, v in overrides.items() if k not in own})
         self.last_risks: dict[float, float] = {}
         self.last_soon_risks: dict[float, float] = {}
         self.last_contact_risks: dict[float, float] = {}

@@ -401,6 +401,11 @@ def resolve_roots(scenarios: tuple[str, ...], cache_dir: str | None) -> dict[str
     return roots
 
 
+def _row_order(r: dict) -> tuple:
+    """Rows sort by planner, predictor, scenario, episode and ego."""
+    return (r["planner"], r["predictor"], r["scenario"], r["episode"], r.get("ego", ""))
+
+
 def run_suite(
     cfg: SuiteConfig,
     workers: int = 1,
@@ -451,8 +456,7 @@ def run_suite(
         with single_threaded_children(), ctx.Pool(workers, maxtasksperchild=None) as pool:
             for row in pool.imap_unordered(_local_worker, [(t, cfg) for t in tasks], chunksize=1):
                 _got(row)
-    key = lambda r: (r["planner"], r["predictor"], r["scenario"], r["episode"], r.get("ego", ""))  # noqa: E731
-    rows.sort(key=key)
+    rows.sort(key=_row_order)
     return {
         "config": dataclasses.asdict(cfg),
         "rows": rows,
@@ -555,8 +559,7 @@ def merge_results(old: dict, new: dict) -> dict:
         )
     pairs = {(r["planner"], r["predictor"]) for r in new["rows"]}
     rows = [r for r in old["rows"] if (r["planner"], r["predictor"]) not in pairs] + new["rows"]
-    key = lambda r: (r["planner"], r["predictor"], r["scenario"], r["episode"], r.get("ego", ""))  # noqa: E731
-    rows.sort(key=key)
+    rows.sort(key=_row_order)
     union = lambda k: sorted(set(a[k]) | set(b[k]), key=lambda x: (x not in a[k], x))  # noqa: E731
     config = {**a, "planners": union("planners"), "predictors": union("predictors")}
     merged = [*old.get("merged", []), {"pairs": sorted(map(list, pairs)), "config": b}]

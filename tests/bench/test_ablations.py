@@ -88,3 +88,9 @@ def test_unknown_variant_is_named(abl, capsys):
     with pytest.raises(SystemExit):
         abl.main(["--variants", "drogon,wo-maps"])
     assert "wo-maps" in capsys.readouterr().err
+
+
+def test_drogon_e_is_refused_by_name(abl, capsys):
+    with pytest.raises(SystemExit):
+        abl.main(["--variants", "drogon,drogon-e"])
+    assert "drogon-e needs grid-goal samples" in capsys.readouterr().err
