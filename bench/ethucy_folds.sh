@@ -13,6 +13,8 @@
 #   FIGURE   samples figure            (default docs/img/ethucy_samples.png)
 #   INIT_FROM start every fold from these weights (e.g. DROGON-E pretrained on synthetic
 #            pedestrians, docs/real_data.md); default: from scratch
+#   GOAL_TEMPERATURE  Prob-20's goal temperature for the evaluation (default 1, the
+#            paper's; bench/goal_temperature.py picks one on the validation splits)
 # Writes RUNS/<scene>/ (checkpoints, logs), RESULTS.{json,md} and FIGURE.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -42,12 +44,12 @@ for scene in eth hotel univ zara1 zara2; do
 done
 t0=$(date +%s)
 .venv/bin/drogon-sim evaluate --data "ethucy:$DATA" --ckpt "$RUNS" --threads "$THREADS" \
-  --json "$RESULTS.json" > "$RUNS/eval.txt"
+  --goal-temperature "${GOAL_TEMPERATURE:-1}" --json "$RESULTS.json" > "$RUNS/eval.txt" 2> "$RUNS/eval.err"
 {
   echo "# DROGON-E on ETH/UCY (leave-one-out, obs 8 / pred 12 at 0.4 s)"
   echo
   echo "Best-of-20 minADE / minFDE per pedestrian (m); one checkpoint per fold"
-  echo "(\`bench/ethucy_folds.sh\`, $(date -u +%Y-%m-%d)${INIT_FROM:+, every fold started from $INIT_FROM})."
+  echo "(\`bench/ethucy_folds.sh\`, $(date -u +%Y-%m-%d)${INIT_FROM:+, every fold started from $INIT_FROM}${GOAL_TEMPERATURE:+, goal temperature $GOAL_TEMPERATURE})."
   echo
   echo '```'
   grep -v '^wrote ' "$RUNS/eval.txt"

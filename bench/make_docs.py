@@ -365,32 +365,60 @@ def ethucy() -> str:
     return md_table(["scene", *names, "pedestrians"], rows, "l" + "r" * (len(names) + 1))
 
 
-@renderer("ethucy_pretrain", "ethucy_drogon_e.json", "ethucy_finetuned.json")
+@renderer(
+    "ethucy_pretrain",
+    "ethucy_drogon_e.json",
+    "ethucy_finetuned.json",
+    "ethucy_finetuned_goal_t.json",
+)
 def ethucy_pretrain() -> str:
     """Each ETH/UCY fold trained from scratch and from DROGON-E pretrained on synthetic
-    pedestrians, the same steps; minADE / minFDE of the best of 20 (m)."""
+    pedestrians, the same steps, and the pretrained folds with the goal temperature picked
+    on the validation splits; minADE / minFDE of the best of 20 (m)."""
     scratch, tuned = load("ethucy_drogon_e.json"), load("ethucy_finetuned.json")
+    warm = load("ethucy_finetuned_goal_t.json")
+    if warm["checkpoints"] != tuned["checkpoints"]:
+        raise ValueError(
+            "ethucy_finetuned_goal_t.json scores other checkpoints than ethucy_finetuned.json"
+        )
     col = next(n for n in scratch["columns"] if n.startswith("DROGON"))
+    col_t = next(n for n in warm["columns"] if n.startswith("DROGON"))
     a = {r["scene"]: r for r in scratch["columns"][col]}
     b = {r["scene"]: r for r in tuned["columns"][col]}
+    c = {r["scene"]: r for r in warm["columns"][col_t]}
     cv = {r["scene"]: r for r in scratch["columns"]["Const-Vel"]}
     rows = [
-        [
-            scene,
-            pair(a[scene]["ade_m"], a[scene]["fde_m"]),
-            pair(b[scene]["ade_m"], b[scene]["fde_m"]),
-            pair(cv[scene]["ade_m"], cv[scene]["fde_m"]),
-        ]
-        for scene in a
+        [scene] + [pair(x[scene]["ade_m"], x[scene]["fde_m"]) for x in (a, b, c, cv)] for scene in a
     ]
-    rows.append(["average in the paper (DROGON)", pair(*PAPER_ETHUCY_AVG_M), "-", "-"])
+    rows.append(["average in the paper (DROGON)", pair(*PAPER_ETHUCY_AVG_M), "-", "-", "-"])
     header = [
         "scene",
         f"{col}, from scratch",
         f"{col}, pretrained on synthetic pedestrians",
+        f"{col_t}, pretrained",
         "Const-Vel",
     ]
-    return md_table(header, rows, "lrrr")
+    return md_table(header, rows, "lrrrr")
+
+
+@renderer("ethucy_goal_temperature", "ethucy_goal_temperature.json")
+def ethucy_goal_temperature() -> str:
+    """``bench/goal_temperature.py``: minFDE of each fold on its own validation split per
+    goal temperature, the mean, and the one picked."""
+    res = load("ethucy_goal_temperature.json")
+    folds = [r["fold"] for r in next(iter(res["values"].values()))]
+    rows = []
+    for t, by in sorted(res["values"].items(), key=lambda kv: float(kv[0])):
+        fde = {r["fold"]: r["fde_m"] for r in by}
+        mean = sum(fde.values()) / len(fde)
+        label = f"{float(t):g}" + (" (the paper's allotment)" if float(t) == 1.0 else "")
+        label += " (picked)" if float(t) == res["picked"] else ""
+        rows.append([label, *(f"{fde[f]:.3f}" for f in folds), f"{mean:.3f}"])
+    header = ["goal temperature", *(f"{f} (validation)" for f in folds), "mean"]
+    return md_table(header, rows, "l" + "r" * (len(folds) + 1)) + (
+        f"\n\nBest-of-{res['k']} minFDE (m) of each fold's checkpoint on that fold's validation "
+        f"windows (every {res['every']}th), z seed {res['seed']}."
+    )
 
 
 def _mean_spread(cell: dict, digits: int = 2) -> str:
@@ -489,18 +517,53 @@ def sweep_cells(r: dict) -> list[str]:
     ]
 
 
-@renderer("closed_loop_risk_sweep", "closed_loop_risk_sweep.json")
-def closed_loop_risk_sweep() -> str:
-    """The prediction-aware planner's ``max_risk`` swept with DROGON, Const-Vel beside it."""
-    res = load("closed_loop_risk_sweep.json")
-    setup = res["setup"]
-    rows = [["const-vel", "any (one future per agent)", *sweep_cells(res["reference"])]]
-    rows += [[setup["predictor"], num(r["max_risk"], 2), *sweep_cells(r)] for r in res["values"]]
-    header = ["predictor", "max_risk", *SWEEP_COLUMNS]
-    return md_table(header, rows, "ll" + "r" * len(SWEEP_COLUMNS)) + (
+def sweep_table(name: str, params: tuple[str, ...], labels: dict[str, str]) -> str:
+    """A ``bench/planner_sweep.py`` JSON as a table: one row per grid point and predictor,
+    the swept parameters first (the point of the planner's defaults marked), then
+    :data:`SWEEP_COLUMNS`."""
+    from envs.planners import PredictionPlannerParams
+
+    res = load(name)
+    setup, defaults = res["setup"], PredictionPlannerParams()
+    rows = []
+    for point in res["points"]:
+        for pred in setup["predictors"]:
+            cells = []
+            for k in params:
+                v = point["params"][k]
+                text = (
+                    f"{v:g} m"
+                    if k.endswith("_m")
+                    else (f"{v:g}" if isinstance(v, float) else str(v))
+                )
+                cells.append(text)
+            if all(point["params"][k] == getattr(defaults, k) for k in params):
+                cells[-1] += " (default)"
+            rows.append([*cells, pred, *sweep_cells(point["rows"][pred])])
+    fixed = ", ".join(f"{k} = {v}" for k, v in setup["fixed"].items())
+    header = [*(labels.get(k, k) for k in params), "predictor", *SWEEP_COLUMNS]
+    return md_table(header, rows, "l" * (len(params) + 1) + "r" * len(SWEEP_COLUMNS)) + (
         f"\n\nSuite seed {setup['seed']} (the 200-episode suite uses seed 0), "
         f"{setup['episodes_per_scenario']} episodes on each of {', '.join(setup['scenarios'])}, "
-        f"K = {setup['samples']}, {setup['time_limit_s']:g} s limit."
+        f"K = {setup['samples']}, {setup['time_limit_s']:g} s limit"
+        + (f"; {fixed}" if fixed else "")
+        + "; every other planner setting at its default."
+    )
+
+
+@renderer("closed_loop_risk_sweep", "closed_loop_risk_sweep.json")
+def closed_loop_risk_sweep() -> str:
+    """The prediction-aware planner's ``max_risk`` swept (``bench/planner_sweep.py``)."""
+    return sweep_table("closed_loop_risk_sweep.json", ("max_risk",), {})
+
+
+@renderer("closed_loop_body_margin", "closed_loop_body_margin.json")
+def closed_loop_body_margin() -> str:
+    """The risk test's body model and safety margin swept (``bench/planner_sweep.py``)."""
+    return sweep_table(
+        "closed_loop_body_margin.json",
+        ("body", "safety_margin_m"),
+        {"body": "body model", "safety_margin_m": "safety margin"},
     )
 
 
@@ -544,38 +607,6 @@ def in_loop_accuracy() -> str:
     )
 
 
-MARGIN_RUNS = {0.5: "closed_loop_margin_0.5.json", 0.75: "closed_loop_margin_0.75.json"}
-"""``safety_margin_m`` -> the suite JSON run with it (seed 1, 25 episodes per preset)."""
-
-
-@renderer("closed_loop_margin", "closed_loop_risk_sweep.json", *MARGIN_RUNS.values())
-def closed_loop_margin() -> str:
-    """The planner's safety margin with Const-Vel and DROGON on the risk sweep's episodes;
-    the default margin is the risk sweep's default row (default ``max_risk``) and reference."""
-    from envs.planners import PredictionPlannerParams
-
-    defaults = PredictionPlannerParams()
-    sweep = load("closed_loop_risk_sweep.json")
-    default = next(r for r in sweep["values"] if abs(r["max_risk"] - defaults.max_risk) < 1e-9)
-    base = defaults.safety_margin_m
-    rows_by_margin = {base: {"const-vel": sweep["reference"], "drogon": default}}
-    for margin, name in MARGIN_RUNS.items():
-        res = load(name)
-        if res["config"]["seed"] != sweep["setup"]["seed"]:
-            raise ValueError(
-                f"{name}: suite seed {res['config']['seed']}, the sweep's is {sweep['setup']['seed']}"
-            )
-        rows_by_margin[margin] = {r["predictor"]: r for r in res["table"]}
-    rows = []
-    for margin in sorted(rows_by_margin):
-        for pred in ("const-vel", "drogon"):
-            r = rows_by_margin[margin][pred]
-            label = f"{margin:g} m" + (" (default)" if margin == base else "")
-            rows.append([label, pred, *sweep_cells(r)])
-    header = ["safety margin", "predictor", *SWEEP_COLUMNS]
-    return md_table(header, rows, "ll" + "r" * len(SWEEP_COLUMNS))
-
-
 @renderer("closed_loop", "closed_loop_suite.json")
 def closed_loop() -> str:
     """Planners x predictors, both presets together."""
@@ -606,6 +637,14 @@ def closed_loop_setup() -> str:
             f"{c['replan_hz']:g} Hz, K = {c['num_samples']} samples, {c['horizon_steps']} steps ahead",
         ),
     ]
+    pp = load("closed_loop_suite.json")["config"]["planner_settings"]["prediction"]
+    rows.append(
+        (
+            "prediction-aware planner",
+            f"bodies: {pp['body']}, safety margin {pp['safety_margin_m']:g} m, "
+            f"max_risk {pp['max_risk']:g}, {pp['horizon_steps'] * pp['dt_s']:g} s of candidates",
+        )
+    )
     return md_table(["setting", "value"], rows)
 
 

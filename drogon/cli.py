@@ -250,6 +250,14 @@ def _train_ethucy(
     type=click.Choice(["prob", "best"]),
     help="ETH/UCY only: DROGON-Prob-K (intentions in proportion) or DROGON-Best-K.",
 )
+@click.option(
+    "--goal-temperature",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="Prob-K: allot the K samples in proportion to S_g^(1/T) instead of S_g (T > 1 gives "
+    "less likely intentions samples of their own; weights stay S_g's). 1 = the paper's.",
+)
 def evaluate_cmd(
     ckpts,
     predictors,
@@ -268,6 +276,7 @@ def evaluate_cmd(
     threads,
     scenes,
     sampling,
+    goal_temperature,
 ):
     """Print the single-modal and multi-modal (best-of-K) ADE/FDE tables at 1-4 s.
 
@@ -293,6 +302,7 @@ def evaluate_cmd(
             seed,
             sampling,
             device,
+            goal_temperature,
         )
         return
     from drogon.checkpoint import CheckpointError, read_metadata, training_split
@@ -303,6 +313,8 @@ def evaluate_cmd(
     _threads(threads)
     if not ckpts and not predictors:
         raise click.UsageError("give at least one --ckpt or --predictor const-vel")
+    if not goal_temperature > 0.0:
+        raise click.UsageError(f"--goal-temperature {goal_temperature}: expected > 0")
     try:
         stored = [read_metadata(c) for c in ckpts]
     except (CheckpointError, FileNotFoundError, ValueError) as exc:
@@ -344,12 +356,11 @@ def evaluate_cmd(
         methods.append(const_vel_method(delta, dt))
     names: set[str] = set()
     for path in ckpts:
-        rows = checkpoint_methods(path, k=k, device=device, seed=seed)
+        kw = {"k": k, "device": device, "seed": seed, "goal_temperature": goal_temperature}
+        rows = checkpoint_methods(path, **kw)
         if rows[0].name in names:  # two runs of one variant: tell them apart by folder
             label = Path(path).stem if Path(path).is_file() else Path(path).name
-            rows = checkpoint_methods(
-                path, k=k, device=device, seed=seed, name=f"{rows[0].name} ({label})"
-            )
+            rows = checkpoint_methods(path, name=f"{rows[0].name} ({label})", **kw)
         names.update(r.name for r in rows)
         methods.extend(rows)
     half = 0.5 * cfgs[0].extent_m if cfgs else 40.0
@@ -365,7 +376,17 @@ def evaluate_cmd(
 
 
 def _evaluate_ethucy(
-    path, ckpts, predictors, baseline, scenes, k, json_path, seed, sampling, device
+    path,
+    ckpts,
+    predictors,
+    baseline,
+    scenes,
+    k,
+    json_path,
+    seed,
+    sampling,
+    device,
+    goal_temperature=1.0,
 ) -> None:
     """ETH/UCY leave-one-out table: Const-Vel and/or DROGON-E with one checkpoint per fold."""
     from drogon.checkpoint import CheckpointError, read_metadata
@@ -399,13 +420,17 @@ def _evaluate_ethucy(
         scenes = tuple(sc for sc in ETHUCY_SCENES if sc in folds) if folds else ETHUCY_SCENES
     scenes = tuple(scenes)
     titles = sorted({VARIANT_TITLES.get(c.variant, c.variant) for c in cfgs.values()})
+    if not goal_temperature > 0.0:
+        raise click.UsageError(f"--goal-temperature {goal_temperature}: expected > 0")
     name = f"{'/'.join(titles)} {sampling.title()}-{k}" if titles else ""
+    if name and sampling == "prob" and goal_temperature != 1.0:
+        name += f" (T = {goal_temperature:g})"
     columns = {}
     try:
         if folds:
             columns[name] = evaluate_ethucy(
                 path,
-                _fold_predict(folds, sampling, seed, device, path, k),
+                _fold_predict(folds, sampling, seed, device, path, k, goal_temperature),
                 scenes,
                 k=k,
                 per_scene=True,
@@ -422,6 +447,7 @@ def _evaluate_ethucy(
             "protocol": "ETH/UCY leave-one-out, obs 8 / pred 12 (0.4 s), best-of-K per pedestrian",
             "k": k,
             "sampling": sampling if folds else None,
+            "goal_temperature": goal_temperature if folds else None,
             "seed": seed,
             "checkpoints": {sc: str(p) for sc, p in folds.items()},
             "columns": {n: results_as_dicts(rows) for n, rows in columns.items()},
@@ -432,7 +458,7 @@ def _evaluate_ethucy(
         click.echo(f"wrote {p}")
 
 
-def _fold_predict(folds, sampling, seed, device, path, k):
+def _fold_predict(folds, sampling, seed, device, path, k, goal_temperature=1.0):
     """``scene -> predict`` loading that fold's checkpoint, checked against the test samples."""
     from drogon.data.ethucy import load_ethucy
     from drogon.data.protocol import check_config_for_sample
@@ -440,8 +466,9 @@ def _fold_predict(folds, sampling, seed, device, path, k):
 
     def for_scene(scene):
         pred = DrogonPredictor.from_checkpoint(
-            folds[scene], mode=sampling, device=device, seed=seed
-        )
+            folds[scene], mode=sampling, device=device, seed=seed,
+            goal_temperature=goal_temperature,
+        )  # fmt: skip
         test = load_ethucy(path, scene, "test")
         if len(test):
             check_config_for_sample(pred.cfg, test[0], f"checkpoint {folds[scene]}")

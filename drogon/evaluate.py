@@ -87,11 +87,15 @@ def checkpoint_methods(
     seed: int = 0,
     name: str | None = None,
     with_mean: bool = True,
+    goal_temperature: float = 1.0,
 ) -> list[Method]:
     """Single-modal, Best-K and Prob-K rows for one checkpoint (one row if deterministic),
     and with ``with_mean`` a Mean-K single-modal row: the weighted mean of the Prob-K
-    samples (:func:`mixture_mean`)."""
-    pred = DrogonPredictor.from_checkpoint(path, mode="single", device=device, seed=seed)
+    samples (:func:`mixture_mean`). ``goal_temperature``: Prob-K's allotment
+    (:func:`drogon.sampling.allot_goals`); its row is named with it when not 1."""
+    pred = DrogonPredictor.from_checkpoint(
+        path, mode="single", device=device, seed=seed, goal_temperature=goal_temperature
+    )
     cfg = pred.cfg
     title = name or VARIANT_TITLES.get(cfg.variant, cfg.variant)
     labels = None
@@ -120,7 +124,8 @@ def checkpoint_methods(
                 labels,
             )
         )
-        rows.append(Method(f"{title}-Prob-{k}", ["multi"], k, prob, labels))
+        t_label = "" if goal_temperature == 1.0 else f" (T = {goal_temperature:g})"
+        rows.append(Method(f"{title}-Prob-{k}{t_label}", ["multi"], k, prob, labels))
         if with_mean:
             rows.append(Method(f"{title}-Mean-{k}", ["single"], 1, mean, labels))
     return rows

@@ -897,6 +897,7 @@ class Drogon(nn.Module):
         k: int = 1,
         mode: str = "single",
         generator: torch.Generator | None = None,
+        goal_temperature: float = 1.0,
     ) -> dict[str, torch.Tensor]:
         """K trajectories per target agent, Stage 1 once per scene, all samples in one decode.
 
@@ -905,6 +906,8 @@ class Drogon(nn.Module):
             k: samples per agent (``single`` ignores it and returns K copies of z = 0).
             mode: ``single`` / ``best`` / ``prob`` (see :mod:`drogon.sampling`).
             generator: optional RNG for z.
+            goal_temperature: ``prob``: allot the samples in proportion to
+                ``S_g^(1/T)`` (:func:`drogon.sampling.allot_goals`); 1 = the paper's.
 
         Returns:
             dict with ``scene``/``slot`` ``(A,)``, ``trajectories_m (A, K, delta, 2)``
@@ -921,7 +924,9 @@ class Drogon(nn.Module):
         else:
             probs = torch.full((a, g), 1.0 / g, device=q.device)
         kk = 1 if (mode == "single" or not cfg.generative) else k
-        goals, weights = allot_goals(probs, kk, "single" if kk == 1 else mode)  # (A, kk) x2
+        goals, weights = allot_goals(  # (A, kk) x2
+            probs, kk, "single" if kk == 1 else mode, goal_temperature
+        )
         agent_idx = torch.arange(a, device=q.device).repeat_interleave(kk)  # (A*kk,)
         if cfg.use_intention:
             if kk == 1:

@@ -135,17 +135,27 @@ class DrogonPredictor:
             ``single`` (z = 0 on the arg-max intention, K copies).
         device: torch device.
         seed: seed of the z samples (each call restarts from it: same scene, same output).
+        goal_temperature: ``prob``: the K samples are allotted to the intentions in
+            proportion to ``S_g^(1/T)``, their weights staying ``S_g``'s
+            (:func:`drogon.sampling.allot_goals`); 1 = the paper's DROGON-Prob-K.
     """
 
     name = "drogon"
 
     def __init__(
-        self, model, mode: str = "prob", device: str | torch.device = "cpu", seed: int = 0
+        self,
+        model,
+        mode: str = "prob",
+        device: str | torch.device = "cpu",
+        seed: int = 0,
+        goal_temperature: float = 1.0,
     ) -> None:
-        from drogon.sampling import SAMPLING_MODES
+        from drogon.sampling import SAMPLING_MODES, tempered
 
         if mode not in SAMPLING_MODES:
             raise ValueError(f"unknown sampling mode {mode!r}; known: {list(SAMPLING_MODES)}")
+        tempered(torch.ones(1, 1), goal_temperature)  # refuses a bad temperature now
+        self.goal_temperature = float(goal_temperature)
         self.model = model.to(device).eval()
         self.cfg = model.cfg
         self.mode = mode
@@ -154,13 +164,18 @@ class DrogonPredictor:
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path, mode: str = "prob", device: str | torch.device = "cpu", seed: int = 0
+        cls,
+        path: str | Path,
+        mode: str = "prob",
+        device: str | torch.device = "cpu",
+        seed: int = 0,
+        goal_temperature: float = 1.0,
     ) -> DrogonPredictor:
         """Load ``model.safetensors`` (or a run folder holding it)."""
         from drogon.checkpoint import load_model
 
         model, _ = load_model(path, device)
-        return cls(model, mode=mode, device=device, seed=seed)
+        return cls(model, mode=mode, device=device, seed=seed, goal_temperature=goal_temperature)
 
     def _check(self, scene: SceneSample) -> SceneSample:
         cfg = self.cfg
@@ -196,7 +211,10 @@ class DrogonPredictor:
         scenes = [self._check(s) for s in scenes]
         batch = collate_scenes(scenes).to(self.device)
         gen = torch.Generator(device=self.device).manual_seed(self.seed)
-        out = self.model.predict(batch, k=k, mode=mode or self.mode, generator=gen)
+        out = self.model.predict(
+            batch, k=k, mode=mode or self.mode, generator=gen,
+            goal_temperature=self.goal_temperature,
+        )  # fmt: skip
         traj = out["trajectories_m"].float().cpu().numpy()
         weights = out["weights"].float().cpu().numpy()
         probs = out["intention"].float().cpu().numpy()

@@ -7,7 +7,8 @@ import torch
 SAMPLING_MODES = ("single", "best", "prob")
 """``single``: one prediction, z = 0 (the prior mean) on the arg-max intention.
 ``best``: K samples of z on the arg-max intention (DROGON-Best-K).
-``prob``: K samples with the intentions allotted in proportion to S_g (DROGON-Prob-K)."""
+``prob``: K samples with the intentions allotted in proportion to S_g (DROGON-Prob-K; with a
+goal temperature T, in proportion to S_g^(1/T), see :func:`allot_goals`)."""
 
 
 def allot_counts(probs: torch.Tensor, k: int) -> torch.Tensor:
@@ -44,13 +45,36 @@ def allot_counts(probs: torch.Tensor, k: int) -> torch.Tensor:
     return counts
 
 
-def allot_goals(probs: torch.Tensor, k: int, mode: str) -> tuple[torch.Tensor, torch.Tensor]:
+def tempered(probs: torch.Tensor, temperature: float) -> torch.Tensor:
+    """``probs ** (1 / T)``, renormalised per row: T > 1 flattens, T < 1 sharpens, T = 1
+    returns ``probs`` unchanged; an intention of probability 0 keeps 0.
+
+    Raises:
+        ValueError: ``temperature`` is not a positive finite number.
+    """
+    if not (isinstance(temperature, (int, float)) and 0.0 < temperature < float("inf")):
+        raise ValueError(f"goal temperature must be a positive number, got {temperature!r}")
+    if temperature == 1.0:
+        return probs
+    q = probs.double().clamp_min(0.0)
+    p = torch.where(q > 0.0, q ** (1.0 / temperature), torch.zeros_like(q))  # 0 stays 0
+    return (p / p.sum(-1, keepdim=True).clamp_min(1e-300)).to(probs.dtype)
+
+
+def allot_goals(
+    probs: torch.Tensor, k: int, mode: str, temperature: float = 1.0
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The intention each of ``k`` samples is conditioned on, and the sample weights.
 
     Args:
         probs: ``(A, G)`` intention probabilities S_g.
         k: samples per agent.
         mode: ``single`` / ``best`` (all samples on the arg-max) or ``prob``.
+        temperature: ``prob`` only: the samples are allotted in proportion to
+            :func:`tempered` ``(probs, temperature)`` (T > 1 gives less likely
+            intentions samples of their own, for best-of-K coverage), while the
+            weights stay those of ``probs``: an intention's probability is shared by
+            the samples it got. T = 1 is the paper's DROGON-Prob-K.
 
     Returns:
         ``(goals (A, k) int64, weights (A, k) float32)``. ``best``/``single``:
@@ -59,12 +83,13 @@ def allot_goals(probs: torch.Tensor, k: int, mode: str) -> tuple[torch.Tensor, t
     """
     if mode not in SAMPLING_MODES:
         raise ValueError(f"unknown sampling mode {mode!r}; known: {list(SAMPLING_MODES)}")
+    proposal = tempered(probs, temperature)
     a, g = probs.shape
     if mode in ("single", "best"):
         goals = probs.argmax(-1, keepdim=True).expand(a, k).contiguous()
         weights = torch.full((a, k), 1.0 / k, device=probs.device)
         return goals, weights
-    counts = allot_counts(probs, k)  # (A, G)
+    counts = allot_counts(proposal, k)  # (A, G)
     classes = torch.arange(g, device=probs.device).expand(a, g)
     goals = torch.repeat_interleave(classes.reshape(-1), counts.reshape(-1)).reshape(a, k)
     share = probs.double() / counts.clamp_min(1).double() * (counts > 0)  # (A, G)

@@ -35,11 +35,18 @@ import numpy as np
 from envs.bev import BEV_CHANNELS, DEFAULT_FRAME_SOURCE, check_frame_source
 from envs.geometry import apply
 from envs.prediction import WorldPrediction, const_vel_prediction, pad_intention, resample_time
-from sim.conventions import invert_se2
+from sim.conventions import DT_S, invert_se2
 
 OUTSIDE_GRID = ("const-vel", "model")
 """What :class:`DrogonEnvPredictor` predicts for an agent that leaves its grid:
 Const-Vel's future, or the model's own."""
+
+STANDING = ("model", "const-vel")
+"""What :class:`DrogonEnvPredictor` predicts for an agent that stands (slower than
+:data:`STANDING_MPS`): the model's future, or Const-Vel's (it stays where it is)."""
+
+STANDING_MPS = 0.5
+"""Below this speed (m/s, of its constant-velocity future) an agent counts as standing."""
 
 
 class CheckpointMismatch(ValueError):
@@ -98,10 +105,12 @@ class DrogonEnvPredictor:
             constant-velocity path leaves the grid over to Const-Vel (see the module
             docstring); ``model`` keeps DROGON's output.
         grid_margin_m: the hand-over starts this far inside the grid's edge.
+        standing: one of :data:`STANDING`: ``const-vel`` hands agents that stand over
+            to Const-Vel too; ``model`` (default) keeps DROGON's output for them.
 
     Raises:
-        ValueError: an unknown ``bev`` or ``outside_grid`` (the message lists the
-            known ones), or a negative ``grid_margin_m``.
+        ValueError: an unknown ``bev``, ``outside_grid`` or ``standing`` (the message
+            lists the known ones), or a negative ``grid_margin_m``.
         CheckpointMismatch: at the first prediction in an env whose BEV settings the
             model does not match.
     """
@@ -117,15 +126,19 @@ class DrogonEnvPredictor:
         seed: int = 0,
         outside_grid: str = "const-vel",
         grid_margin_m: float = 2.0,
+        standing: str = "model",
     ) -> None:
         from drogon.predictor import DrogonPredictor
 
         self.bev_kind = check_frame_source(bev)
         if outside_grid not in OUTSIDE_GRID:
             raise ValueError(f"unknown outside_grid {outside_grid!r}; known: {list(OUTSIDE_GRID)}")
+        if standing not in STANDING:
+            raise ValueError(f"unknown standing {standing!r}; known: {list(STANDING)}")
         if not grid_margin_m >= 0.0:
             raise ValueError(f"grid_margin_m={grid_margin_m!r}: expected a distance >= 0")
         self.outside_grid = outside_grid
+        self.standing = standing
         self.grid_margin_m = float(grid_margin_m)
         self.last_handed_over: tuple[str, ...] = ()
         self.last_model_prediction: WorldPrediction | None = None
@@ -193,16 +206,31 @@ class DrogonEnvPredictor:
             now,
         )
         self.last_model_prediction, self.last_handed_over = model, ()
-        if self.outside_grid == "model":
+        if self.outside_grid == "model" and self.standing == "model":
             return model
         cv = const_vel_prediction(env, ids, num_samples, horizon_steps)
-        leaves = self.leaves_grid(cv.xy_m[:, 0], sample.world_from_local) & cv.valid
+        leaves = np.zeros(len(ids), bool)
+        if self.outside_grid == "const-vel":
+            leaves |= self.leaves_grid(cv.xy_m[:, 0], sample.world_from_local)
+        if self.standing == "const-vel":
+            leaves |= self.stands(cv.xy_m[:, 0])
+        leaves &= cv.valid
         if not leaves.any():
             return model
         xy, weights, valid = model.xy_m.copy(), model.weights.copy(), model.valid.copy()
         xy[leaves], weights[leaves], valid[leaves] = cv.xy_m[leaves], cv.weights[leaves], True
         self.last_handed_over = tuple(v for v, o in zip(ids, leaves, strict=True) if o)
         return WorldPrediction(ids, xy, weights, model.intention, valid, now)
+
+    @staticmethod
+    def stands(cv_paths_xy_m: np.ndarray) -> np.ndarray:
+        """``(N,)`` True where a constant-velocity path ``(N, T, 2)`` at 10 Hz moves
+        slower than :data:`STANDING_MPS` (False for paths of one step)."""
+        p = np.asarray(cv_paths_xy_m, np.float64)
+        if p.shape[1] < 2:
+            return np.zeros(p.shape[0], bool)
+        speed = np.linalg.norm(p[:, -1] - p[:, 0], axis=-1) / ((p.shape[1] - 1) * DT_S)
+        return speed < STANDING_MPS
 
     def leaves_grid(self, paths_xy_m: np.ndarray, world_from_local: np.ndarray) -> np.ndarray:
         """``(N,)`` True where a world-frame path ``(N, T, 2)`` comes within

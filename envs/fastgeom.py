@@ -15,6 +15,9 @@ millisecond on it:
   :mod:`envs.planners` (the prediction-aware planner's candidates and conflicts;
   :func:`disc_hits` tests the nine disc pairs of a step only where the two bodies'
   centres are near enough for any pair to touch);
+* :func:`box_hits` and :func:`box_gaps` = their namesakes in :mod:`envs.planners`
+  (the same conflicts with the bodies as oriented boxes and the margin a true
+  distance between them; separating axes, then the nearest corner);
 * :func:`ego_poses` = :func:`envs.planners.along_path` at the candidates' arc
   lengths and a little further on (centres and unit headings);
 * :func:`curve_speed` = the allowed speed of
@@ -330,6 +333,22 @@ def speed_profiles(
     )
 
 
+@numba.njit(cache=True, inline="always")
+def _travel_dirs(fut, pos0, h0, i, k, out):  # pragma: no cover - compiled
+    """``out[t]``: the unit direction of travel of agent i's sample k from step t-1 (its
+    centre now for t = 0) to step t; its heading now ``h0[i]`` while it barely moves."""
+    px, py = pos0[i, 0], pos0[i, 1]
+    for t in range(fut.shape[2]):
+        fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
+        dx, dy = fx - px, fy - py
+        nrm = math.sqrt(dx * dx + dy * dy)
+        if nrm > 0.05:
+            out[t, 0], out[t, 1] = dx / max(nrm, 1e-9), dy / max(nrm, 1e-9)
+        else:
+            out[t, 0], out[t, 1] = h0[i, 0], h0[i, 1]
+        px, py = fx, fy
+
+
 @numba.njit(cache=True)
 def _disc_hits(
     e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon
@@ -347,6 +366,7 @@ def _disc_hits(
                 e_disc[c, t, je, 0] = e_xy[c, t, 0] + off * e_dir[c, t, 0]
                 e_disc[c, t, je, 1] = e_xy[c, t, 1] + off * e_dir[c, t, 1]
     a_disc = np.empty((t_n, 3, 2))
+    a_dir = np.empty((t_n, 2))
     for i in range(n):
         lim = (a_r[i] + e_r + margin[i]) ** 2
         # Disc centres lie within L/3 of their body's centre (directions of unit length,
@@ -356,20 +376,13 @@ def _disc_hits(
         reach2 = reach * reach
         for k in range(k_n):
             # the agent's three discs along its direction of travel at every step
-            px, py = pos0[i, 0], pos0[i, 1]
+            _travel_dirs(fut, pos0, h0, i, k, a_dir)
             for t in range(t_n):
                 fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
-                dx, dy = fx - px, fy - py
-                nrm = math.sqrt(dx * dx + dy * dy)
-                if nrm > 0.05:
-                    ux, uy = dx / max(nrm, 1e-9), dy / max(nrm, 1e-9)
-                else:
-                    ux, uy = h0[i, 0], h0[i, 1]
                 for j in range(3):
                     off = a_len[i] * (j - 1) * third
-                    a_disc[t, j, 0] = fx + off * ux
-                    a_disc[t, j, 1] = fy + off * uy
-                px, py = fx, fy
+                    a_disc[t, j, 0] = fx + off * a_dir[t, 0]
+                    a_disc[t, j, 1] = fy + off * a_dir[t, 1]
             for c in range(c_n):
                 for t in range(t_n):
                     cx, cy = fut[i, k, t, 0] - e_xy[c, t, 0], fut[i, k, t, 1] - e_xy[c, t, 1]
@@ -424,6 +437,153 @@ def disc_hits(
         np.ascontiguousarray(a_r_m, f).reshape(-1),
         np.ascontiguousarray(np.broadcast_to(margin_m, np.shape(a_r_m)), f).reshape(-1),
         int(soon_steps),
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def _point_box_d2(px, py, cx, cy, ux, uy, hl, hw):  # pragma: no cover - compiled
+    """Squared distance from a point to an oriented box (0 inside)."""
+    dx, dy = px - cx, py - cy
+    lx = abs(dx * ux + dy * uy) - hl
+    ly = abs(dy * ux - dx * uy) - hw
+    lx, ly = max(lx, 0.0), max(ly, 0.0)
+    return lx * lx + ly * ly
+
+
+@numba.njit(cache=True)
+def _box_gap2(ax, ay, aux, auy, ahl, ahw, bx, by, bux, buy, bhl, bhw):  # pragma: no cover
+    """Squared distance between two oriented boxes (centre, unit heading, half length
+    and half width each); -1 where they overlap (separating-axis test)."""
+    dx, dy = bx - ax, by - ay
+    cc = abs(aux * bux + auy * buy)  # |cos| of the angle between the headings
+    ss = abs(aux * buy - auy * bux)  # |sin|
+    separated = (
+        abs(dx * aux + dy * auy) > ahl + bhl * cc + bhw * ss
+        or abs(dy * aux - dx * auy) > ahw + bhl * ss + bhw * cc
+        or abs(dx * bux + dy * buy) > bhl + ahl * cc + ahw * ss
+        or abs(dy * bux - dx * buy) > bhw + ahl * ss + ahw * cc
+    )
+    if not separated:
+        return -1.0
+    # Apart, two convex polygons are nearest at a corner of one of them.
+    best = math.inf
+    for sl in (-1.0, 1.0):
+        for sw in (-1.0, 1.0):
+            px = ax + sl * ahl * aux - sw * ahw * auy
+            py = ay + sl * ahl * auy + sw * ahw * aux
+            best = min(best, _point_box_d2(px, py, bx, by, bux, buy, bhl, bhw))
+            qx = bx + sl * bhl * bux - sw * bhw * buy
+            qy = by + sl * bhl * buy + sw * bhw * bux
+            best = min(best, _point_box_d2(qx, qy, ax, ay, aux, auy, ahl, ahw))
+    return best
+
+
+@numba.njit(cache=True)
+def _box_hits(
+    e_xy, e_dir, e_hl, e_hw, fut, pos0, h0, a_hl, a_hw, margin, soon
+):  # pragma: no cover - compiled
+    c_n, t_n = e_xy.shape[0], e_xy.shape[1]
+    n, k_n = fut.shape[0], fut.shape[1]
+    hit = np.zeros((c_n, n, k_n), np.bool_)
+    hit_soon = np.zeros((c_n, n, k_n), np.bool_)
+    a_dir = np.empty((t_n, 2))
+    e_diag = math.hypot(e_hl, e_hw)
+    for i in range(n):
+        lim = margin[i] * margin[i]
+        # boxes whose centres are farther apart than the margin plus both half
+        # diagonals cannot come within the margin
+        reach = margin[i] + e_diag + math.hypot(a_hl[i], a_hw[i]) + 1e-6
+        reach2 = reach * reach
+        for k in range(k_n):
+            _travel_dirs(fut, pos0, h0, i, k, a_dir)  # the agent's heading at every step
+            for c in range(c_n):
+                for t in range(t_n):
+                    fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
+                    cx, cy = fx - e_xy[c, t, 0], fy - e_xy[c, t, 1]
+                    if cx * cx + cy * cy > reach2:
+                        continue
+                    g2 = _box_gap2(
+                        e_xy[c, t, 0], e_xy[c, t, 1], e_dir[c, t, 0], e_dir[c, t, 1], e_hl, e_hw,
+                        fx, fy, a_dir[t, 0], a_dir[t, 1], a_hl[i], a_hw[i],
+                    )  # fmt: skip
+                    if g2 < lim:
+                        hit[c, i, k] = True
+                        hit_soon[c, i, k] = t < soon
+                        break
+    return hit, hit_soon
+
+
+def box_hits(
+    e_xy: np.ndarray,
+    e_dir: np.ndarray,
+    e_len_m: float,
+    e_wid_m: float,
+    fut: np.ndarray,
+    pos0: np.ndarray,
+    h0: np.ndarray,
+    a_len_m: np.ndarray,
+    a_wid_m: np.ndarray,
+    margin_m: np.ndarray,
+    soon_steps: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Compiled :func:`envs.planners.box_hits` (same arguments and result).
+
+    Returns:
+        ``(C, n, K)`` bool: candidate c and sample k of agent i come within the
+        margin at some step (or overlap), and ``(C, n, K)`` bool: they do before
+        ``soon_steps``.
+    """
+    f = np.float64
+    return _box_hits(
+        np.ascontiguousarray(e_xy, f),
+        np.ascontiguousarray(e_dir, f),
+        0.5 * float(e_len_m),
+        0.5 * float(e_wid_m),
+        np.ascontiguousarray(fut, f),
+        np.ascontiguousarray(pos0, f).reshape(-1, 2),
+        np.ascontiguousarray(h0, f).reshape(-1, 2),
+        0.5 * np.ascontiguousarray(a_len_m, f).reshape(-1),
+        0.5 * np.ascontiguousarray(a_wid_m, f).reshape(-1),
+        np.ascontiguousarray(np.broadcast_to(margin_m, np.shape(a_len_m)), f).reshape(-1),
+        int(soon_steps),
+    )
+
+
+@numba.njit(cache=True)
+def _box_gaps(pos0, h0, a_hl, a_hw, e_hl, e_hw):  # pragma: no cover - compiled
+    out = np.empty(pos0.shape[0])
+    for i in range(pos0.shape[0]):
+        g2 = _box_gap2(
+            0.0, 0.0, 1.0, 0.0, e_hl, e_hw,
+            pos0[i, 0], pos0[i, 1], h0[i, 0], h0[i, 1], a_hl[i], a_hw[i],
+        )  # fmt: skip
+        out[i] = math.sqrt(max(g2, 0.0))
+    return out
+
+
+def box_gaps(
+    pos0: np.ndarray,
+    h0: np.ndarray,
+    a_len_m: np.ndarray,
+    a_wid_m: np.ndarray,
+    e_len_m: float,
+    e_wid_m: float,
+) -> np.ndarray:
+    """Distance (m, 0 where they overlap) between the ego's box (at the origin,
+    heading +x) and each agent's box now (= :func:`envs.planners.box_gaps_reference`).
+
+    Args:
+        pos0, h0: ``(n, 2)`` agent centres and unit headings (ego frame);
+        a_len_m, a_wid_m: ``(n,)``; e_len_m, e_wid_m: the ego's length and width.
+    """
+    f = np.float64
+    return _box_gaps(
+        np.ascontiguousarray(pos0, f).reshape(-1, 2),
+        np.ascontiguousarray(h0, f).reshape(-1, 2),
+        0.5 * np.ascontiguousarray(a_len_m, f).reshape(-1),
+        0.5 * np.ascontiguousarray(a_wid_m, f).reshape(-1),
+        0.5 * float(e_len_m),
+        0.5 * float(e_wid_m),
     )
 
 

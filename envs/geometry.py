@@ -112,3 +112,38 @@ def clip_number(x: float, lo: float, hi: float) -> float:
     value for bounds that are not NaN (a NaN ``x`` passes through; on ties the first
     argument is kept, as NumPy keeps it, which matters for the sign of a zero)."""
     return min(max(x, lo), hi)
+
+
+def _point_box_d2(px, py, cx, cy, ux, uy, hl, hw):
+    dx, dy = px - cx, py - cy
+    lx = np.maximum(np.abs(dx * ux + dy * uy) - hl, 0.0)
+    ly = np.maximum(np.abs(dy * ux - dx * uy) - hw, 0.0)
+    return lx * lx + ly * ly
+
+
+def box_distance2(ax, ay, aux, auy, ahl, ahw, bx, by, bux, buy, bhl, bhw) -> np.ndarray:
+    """Squared distance between oriented boxes A and B (centres, unit headings, half
+    lengths and half widths; arrays that broadcast), -1 where they overlap.
+
+    Overlap is the separating-axis test on the four edge normals; boxes apart are
+    nearest at a corner of one of them, so the distance is the least of the eight
+    corner-to-box distances."""
+    dx, dy = bx - ax, by - ay
+    cc = np.abs(aux * bux + auy * buy)
+    ss = np.abs(aux * buy - auy * bux)
+    separated = (
+        (np.abs(dx * aux + dy * auy) > ahl + bhl * cc + bhw * ss)
+        | (np.abs(dy * aux - dx * auy) > ahw + bhl * ss + bhw * cc)
+        | (np.abs(dx * bux + dy * buy) > bhl + ahl * cc + ahw * ss)
+        | (np.abs(dy * bux - dx * buy) > bhw + ahl * ss + ahw * cc)
+    )
+    best = np.full(np.broadcast(dx, cc, ahl, bhl, ahw, bhw).shape, np.inf)
+    for sl in (-1.0, 1.0):
+        for sw in (-1.0, 1.0):
+            px = ax + sl * ahl * aux - sw * ahw * auy
+            py = ay + sl * ahl * auy + sw * ahw * aux
+            best = np.minimum(best, _point_box_d2(px, py, bx, by, bux, buy, bhl, bhw))
+            qx = bx + sl * bhl * bux - sw * bhw * buy
+            qy = by + sl * bhl * buy + sw * bhw * bux
+            best = np.minimum(best, _point_box_d2(qx, qy, ax, ay, aux, auy, ahl, ahw))
+    return np.where(separated, best, -1.0)

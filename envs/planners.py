@@ -27,12 +27,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
 from envs import fastgeom
-from envs.geometry import clip_number
+from envs.geometry import box_distance2, clip_number
 from envs.observations import AGENT_FEATURES, EGO_FEATURES
 from sim.conventions import DT_S
 
@@ -196,6 +196,12 @@ class Planner:
     def __call__(self, obs: dict) -> np.ndarray:
         return self.act(obs)
 
+    @classmethod
+    def settings(cls, **kwargs) -> dict:
+        """Every setting a planner built with ``kwargs`` drives with, defaults resolved
+        (recorded in the suite's results so a run says what it ran)."""
+        return dict(kwargs)
+
 
 class IdmPlanner(Planner):
     """Prediction-blind IDM follower along the route (see the module docstring)."""
@@ -206,6 +212,10 @@ class IdmPlanner(Planner):
         """``overrides``: :class:`IdmParams` fields by name (e.g. from
         ``closed-loop --planner-config '{"idm": {"headway_s": 1.5}}'``)."""
         self.params = with_overrides(params or IdmParams(), overrides, "planner 'idm'")
+
+    @classmethod
+    def settings(cls, **kwargs) -> dict:
+        return asdict(cls(**kwargs).params)
 
     def accel(self, obs: dict) -> float:
         ego = obs["ego"]
@@ -228,7 +238,12 @@ class PredictionPlannerParams:
         emergency_accels_mps2: harder braking, tried only when no comfortable
             profile is safe; reached without the jerk limit.
         horizon_steps: 10 Hz steps scored (<= the prediction horizon).
-        safety_margin_m: extra clearance between the ego's and an agent's discs.
+        body: the body model of the risk test: ``"boxes"``, each body its ``L x W``
+            rectangle and the margin a true distance between them (:func:`box_hits`, :func:`envs.geometry.box_distance2`),
+            or ``"discs"``, three discs along each body (:func:`disc_hits`; they
+            overstate a car's width by about 0.3 m a side and its length by about
+            0.4 m an end).
+        safety_margin_m: extra clearance between the ego's and an agent's bodies.
         max_risk: highest acceptable collision probability of a profile.
         ignore_behind_m: agents this far behind the ego's centre that drive the
             same way (followers) are not scored.
@@ -253,7 +268,8 @@ class PredictionPlannerParams:
     accels_mps2: tuple[float, ...] = (-4.0, -3.0, -2.0, -1.0, 0.0, 0.5, 1.0, 2.0)
     emergency_accels_mps2: tuple[float, ...] = (-6.0, -8.0)
     horizon_steps: int = 25
-    safety_margin_m: float = 1.0
+    body: str = "boxes"
+    safety_margin_m: float = 0.5
     max_risk: float = 0.1
     ignore_behind_m: float = 2.0
     jerk_up_mps3: float = 3.5
@@ -268,6 +284,14 @@ class PredictionPlannerParams:
     creep_after_s: float = 3.0
     creep_accel_mps2: float = 0.5
     dt_s: float = DT_S
+
+    def __post_init__(self) -> None:
+        if self.body not in BODY_MODELS:
+            raise ValueError(f"unknown body model {self.body!r}; known: {list(BODY_MODELS)}")
+
+
+BODY_MODELS = ("boxes", "discs")
+"""Body models of the prediction-aware planner's risk test (``PredictionPlannerParams.body``)."""
 
 
 def _disc_offsets(length: np.ndarray) -> np.ndarray:
@@ -312,6 +336,13 @@ def speed_profiles(
     return out
 
 
+def _hits_and_soon(hit_t: np.ndarray, soon_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(C, n, K, T)`` conflicts per step -> conflicts at any step, and those whose first
+    step is before ``soon_steps``."""
+    hit = hit_t.any(axis=3)
+    return hit, hit & (np.argmax(hit_t, axis=3) < soon_steps)
+
+
 def disc_hits(
     e_xy: np.ndarray,
     e_dir: np.ndarray,
@@ -345,10 +376,7 @@ def disc_hits(
         ``(C, n, K)`` bool conflicts at any step, and ``(C, n, K)`` bool conflicts
         whose first step is before ``soon_steps``.
     """
-    k = fut.shape[1]
-    step = np.diff(np.concatenate([np.repeat(pos0[:, None, None], k, 1), fut], axis=2), axis=2)
-    norm = np.linalg.norm(step, axis=-1, keepdims=True)
-    f_dir = np.where(norm > 0.05, step / np.maximum(norm, 1e-9), h0[:, None, None])  # (n, K, T, 2)
+    f_dir = _travel_dirs(fut, pos0, h0)  # (n, K, T, 2)
     a_off = _disc_offsets(a_len_m)  # (n, 3)
     a_disc = (
         fut[..., None, :] + a_off[:, None, None, :, None] * f_dir[..., None, :]
@@ -361,9 +389,86 @@ def disc_hits(
     d2 = np.einsum("...k,...k->...", diff, diff)
     lim = (a_r_m + e_r_m + np.broadcast_to(margin_m, np.shape(a_r_m))) ** 2  # (n,)
     hit_t = (d2 < lim[None, :, None, None, None, None]).any(axis=(4, 5))  # (C, n, K, T)
-    hit = hit_t.any(axis=3)
-    first = np.argmax(hit_t, axis=3)
-    return hit, hit & (first < soon_steps)
+    return _hits_and_soon(hit_t, soon_steps)
+
+
+def _travel_dirs(fut: np.ndarray, pos0: np.ndarray, h0: np.ndarray) -> np.ndarray:
+    """``(n, K, T, 2)`` unit directions of travel of predicted futures (step to step;
+    the heading now ``h0`` while an agent barely moves)."""
+    k = fut.shape[1]
+    step = np.diff(np.concatenate([np.repeat(pos0[:, None, None], k, 1), fut], axis=2), axis=2)
+    norm = np.linalg.norm(step, axis=-1, keepdims=True)
+    return np.where(norm > 0.05, step / np.maximum(norm, 1e-9), h0[:, None, None])
+
+
+def box_hits(
+    e_xy: np.ndarray,
+    e_dir: np.ndarray,
+    e_len_m: float,
+    e_wid_m: float,
+    fut: np.ndarray,
+    pos0: np.ndarray,
+    h0: np.ndarray,
+    a_len_m: np.ndarray,
+    a_wid_m: np.ndarray,
+    margin_m: np.ndarray | float,
+    soon_steps: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which candidate profiles conflict with which predicted samples, the bodies as
+    oriented boxes (NumPy reference of :func:`envs.fastgeom.box_hits`).
+
+    Ego and agents are their ``L x W`` rectangles, the ego's along its path, an
+    agent's along its direction of travel; a conflict is the two overlapping, or
+    closer than ``margin_m`` (a true Euclidean distance between the rectangles), at
+    the same step.
+
+    Args:
+        e_xy, e_dir: ``(C, T, 2)`` ego centres and unit headings per candidate.
+        e_len_m, e_wid_m: ego length and width.
+        fut: ``(n, K, T, 2)`` agent centres; pos0: ``(n, 2)`` their centres now.
+        h0: ``(n, 2)`` unit headings now (used while an agent barely moves).
+        a_len_m, a_wid_m: ``(n,)`` agent lengths and widths.
+        margin_m: ``(n,)`` (or one) clearance per agent, m.
+        soon_steps: steps counted as "soon".
+
+    Returns:
+        as :func:`disc_hits`.
+    """
+    f_dir = _travel_dirs(fut, pos0, h0)[None]  # (1, n, K, T, 2)
+    a_hl = 0.5 * np.asarray(a_len_m, np.float64)[None, :, None, None]
+    a_hw = 0.5 * np.asarray(a_wid_m, np.float64)[None, :, None, None]
+    ex, ey = e_xy[:, None, None, :, 0], e_xy[:, None, None, :, 1]  # (C, 1, 1, T)
+    eux, euy = e_dir[:, None, None, :, 0], e_dir[:, None, None, :, 1]
+    g2 = box_distance2(
+        ex,
+        ey,
+        eux,
+        euy,
+        0.5 * float(e_len_m),
+        0.5 * float(e_wid_m),
+        fut[None, ..., 0],
+        fut[None, ..., 1],
+        f_dir[..., 0],
+        f_dir[..., 1],
+        a_hl,
+        a_hw,
+    )  # (C, n, K, T); fmt: skip
+    m = np.broadcast_to(np.asarray(margin_m, np.float64), np.shape(a_len_m))
+    hit_t = g2 < (m * m)[None, :, None, None]
+    return _hits_and_soon(hit_t, soon_steps)
+
+
+def box_gaps_reference(
+    pos0: np.ndarray, h0: np.ndarray, a_len_m, a_wid_m, e_len_m: float, e_wid_m: float
+) -> np.ndarray:
+    """NumPy reference of :func:`envs.fastgeom.box_gaps`: the distance (m, 0 where they
+    overlap) between the ego's box (origin, heading +x) and each agent's box now."""
+    g2 = box_distance2(
+        0.0, 0.0, 1.0, 0.0, 0.5 * float(e_len_m), 0.5 * float(e_wid_m),
+        pos0[:, 0], pos0[:, 1], h0[:, 0], h0[:, 1],
+        0.5 * np.asarray(a_len_m, np.float64), 0.5 * np.asarray(a_wid_m, np.float64),
+    )  # fmt: skip
+    return np.sqrt(np.maximum(g2, 0.0))
 
 
 def curve_speed_accel(obs: dict, v: float, p: PredictionPlannerParams) -> float:
@@ -430,10 +535,13 @@ def agent_futures(obs: dict, t_n: int, p: PredictionPlannerParams) -> tuple[np.n
     a = ag[sel].astype(np.float64)
     pos0 = a[:, [_A["x_m"], _A["y_m"]]]
     h0 = a[:, [_A["cos_h"], _A["sin_h"]]]
+    a_wid = a[:, _A["width_m"]]
+    if p.body == "boxes":
+        gap_now = fastgeom.box_gaps(pos0, h0, a_len, a_wid, e_len, e_wid)
     w = obs["pred_weights"][sel].astype(np.float64)
     if same:  # identical samples: score one
         fut, w = fut[:, :1], w.sum(axis=1, keepdims=True)
-    return sel, fut, w, pos0, h0, a_len, a_r, gap_now
+    return sel, fut, w, pos0, h0, a_len, a_wid, a_r, gap_now
 
 
 def agent_futures_reference(
@@ -463,7 +571,10 @@ def agent_futures_reference(
     a_now = pos0[:, None] + _disc_offsets(a_len)[..., None] * h0[:, None]  # (n, 3, 2)
     d_now = np.sqrt(((a_now[:, :, None] - e_now[None, None]) ** 2).sum(-1).min(axis=(1, 2)))
     gap_now = d_now - (a_r + math.hypot(e_len / 6.0, e_wid / 2.0))
-    return sel, fut, w, pos0, h0, a_len, a_r, gap_now
+    a_wid = a[:, _A["width_m"]]
+    if p.body == "boxes":
+        gap_now = box_gaps_reference(pos0, h0, a_len, a_wid, e_len, e_wid)
+    return sel, fut, w, pos0, h0, a_len, a_wid, a_r, gap_now
 
 
 class PredictionAwarePlanner(Planner):
@@ -480,11 +591,14 @@ class PredictionAwarePlanner(Planner):
        profile over ``horizon_steps`` that moves the acceleration from the last
        command to the target at ``jerk_up_mps3`` / ``jerk_down_mps3``, never
        reverses and never exceeds the lane's limit; the ego's centres along the
-       route follow from it (three discs along the body).
+       route follow from it, its heading along the route.
     3. **Risk.** For each agent and each of its K predicted samples (agents
-       without a valid prediction keep their velocity): whether any disc of the
-       agent comes within ``safety_margin_m`` of any disc of the ego at the same
-       time step. A profile's risk is ``1 - prod_agents (1 - sum_k w_k hit_k)``,
+       without a valid prediction keep their velocity, and face their direction
+       of travel): whether the agent's body comes within ``safety_margin_m`` of
+       the ego's at the same time step. Bodies are their ``L x W`` rectangles and
+       the margin a true distance between them (``body="boxes"``, the default),
+       or three discs each (``body="discs"``). An agent already nearer than the
+       margin is scored with its gap now, less 0.1 m, as its margin. A profile's risk is ``1 - prod_agents (1 - sum_k w_k hit_k)``,
        the probability under the predictor's sample weights that some agent
        conflicts. Followers (behind, same direction) are not scored: braking for
        them would only invite a rear-end collision. Agents whose predicted
@@ -540,6 +654,11 @@ class PredictionAwarePlanner(Planner):
         self._stand_s = 0.0
         self._agent_cache: tuple[dict, tuple] | None = None
 
+    @classmethod
+    def settings(cls, **kwargs) -> dict:
+        planner = cls(**kwargs)
+        return {**asdict(planner.params), "idm": asdict(planner.idm.params)}
+
     def reset(self) -> None:
         self._a_prev = None
         self._stand_s = 0.0
@@ -569,8 +688,8 @@ class PredictionAwarePlanner(Planner):
             rows ``(n,)``; futures ``(n, K', T, 2)`` (K' = 1 when all K samples are
             the same; agents without a valid prediction keep their velocity);
             weights ``(n, K')``; centres now ``(n, 2)``; unit headings now ``(n, 2)``;
-            lengths and disc radii ``(n,)``; the gap between ego and agent discs now
-            ``(n,)`` (m).
+            lengths, widths and disc radii ``(n,)``; the gap between ego and agent
+            bodies now under ``params.body`` ``(n,)`` (m).
         """
         if self._agent_cache is not None and self._agent_cache[0] is obs:
             return self._agent_cache[1]
@@ -605,14 +724,14 @@ class PredictionAwarePlanner(Planner):
         # (C, T, 2) centres along the path and unit headings towards 0.5 m further on
         # (= along_path at st and st + 0.5, normalized; compiled)
         e_xy, e_dir = fastgeom.ego_poses(obs["path"], st, 0.5)
-        sel, fut, w, pos0, h0, a_len, a_r, gap_now = self._agent_futures(obs, t_n)
+        sel, fut, w, pos0, h0, a_len, a_wid, a_r, gap_now = self._agent_futures(obs, t_n)
         if sel.size:  # agents whose predicted swept box comes near the ego's candidates
             lo, hi = e_xy.reshape(-1, 2).min(0), e_xy.reshape(-1, 2).max(0)
             f_lo, f_hi = fut.min(axis=(1, 2)), fut.max(axis=(1, 2))  # (n, 2)
             reach = (0.5 * (e_len + a_len) + 0.5 * e_wid + a_r + p.safety_margin_m)[:, None]
             near = np.flatnonzero(np.all((f_lo <= hi + reach) & (f_hi >= lo - reach), axis=1))
             sel, fut, w, pos0, h0 = sel[near], fut[near], w[near], pos0[near], h0[near]
-            a_len, a_r, gap_now = a_len[near], a_r[near], gap_now[near]
+            a_len, a_wid, a_r, gap_now = a_len[near], a_wid[near], a_r[near], gap_now[near]
         if sel.size == 0:
             if not contact:
                 self.last_risks = {**self.last_risks, **risks}
@@ -621,19 +740,15 @@ class PredictionAwarePlanner(Planner):
                 self.last_contact_soon_risks = {**self.last_contact_soon_risks, **soon_risks}
             return risks
         margin = np.clip(gap_now - 0.1, 0.0, 0.0 if contact else p.safety_margin_m)
-        hit, hit_soon = fastgeom.disc_hits(  # (C, n, K) each; = disc_hits, compiled
-            e_xy,
-            e_dir,
-            e_len,
-            e_r,
-            fut,
-            pos0,
-            h0,
-            a_len,
-            a_r,
-            margin,
-            int(round(p.emergency_within_s / DT_S)),
-        )
+        soon = int(round(p.emergency_within_s / DT_S))
+        if p.body == "boxes":  # (C, n, K) each; = box_hits, compiled
+            hit, hit_soon = fastgeom.box_hits(
+                e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, soon
+            )
+        else:  # = disc_hits, compiled
+            hit, hit_soon = fastgeom.disc_hits(
+                e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon
+            )
         for h, out in ((hit, risks), (hit_soon, soon_risks)):
             p_agent = np.clip(np.einsum("nk,cnk->cn", w, h.astype(np.float64)), 0.0, 1.0)
             risk = 1.0 - np.prod(1.0 - p_agent, axis=1)  # (C,)

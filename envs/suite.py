@@ -458,7 +458,7 @@ def run_suite(
                 _got(row)
     rows.sort(key=_row_order)
     return {
-        "config": dataclasses.asdict(cfg),
+        "config": {**dataclasses.asdict(cfg), "planner_settings": planner_settings(cfg)},
         "rows": rows,
         "table": summarize(rows),
         "by_scenario": summarize(rows, by_scenario=True),
@@ -539,6 +539,19 @@ MERGE_MUST_MATCH = (
 """Suite settings two results must share to be merged (:func:`merge_results`)."""
 
 
+def planner_settings(cfg: SuiteConfig) -> dict:
+    """Per planner of ``cfg``, every setting it drives with (defaults resolved)."""
+    from envs.planners import PLANNERS
+
+    out = {}
+    for n in cfg.planners:
+        kw = cfg.planner_kwargs.get(n, {})
+        factory = PLANNERS.get(n)
+        # a registered factory that is not a Planner class: its keyword arguments
+        out[n] = factory.settings(**kw) if hasattr(factory, "settings") else dict(kw)
+    return out
+
+
 def merge_results(old: dict, new: dict) -> dict:
     """``new``'s (planner, predictor) pairs replace theirs in ``old``; the others are kept.
 
@@ -552,6 +565,12 @@ def merge_results(old: dict, new: dict) -> dict:
     """
     a, b = old["config"], new["config"]
     bad = [k for k in MERGE_MUST_MATCH if a.get(k) != b.get(k)]
+    sa, sb = a.get("planner_settings"), b.get("planner_settings")
+    if sa is None or sb is None:  # results from before settings were recorded
+        if set(a["planners"]) & set(b["planners"]):
+            bad.append("planner_settings")
+    else:
+        bad += [f"planner_settings[{n}]" for n in sorted(set(sa) & set(sb)) if sa[n] != sb[n]]
     if bad:
         raise SuiteError(
             "cannot merge suite results run with different settings: "
@@ -562,6 +581,8 @@ def merge_results(old: dict, new: dict) -> dict:
     rows.sort(key=_row_order)
     union = lambda k: sorted(set(a[k]) | set(b[k]), key=lambda x: (x not in a[k], x))  # noqa: E731
     config = {**a, "planners": union("planners"), "predictors": union("predictors")}
+    if sa is not None and sb is not None:
+        config["planner_settings"] = {**sa, **sb}
     merged = [*old.get("merged", []), {"pairs": sorted(map(list, pairs)), "config": b}]
     return {
         "config": config,

@@ -103,6 +103,17 @@ def test_evaluate_each_scene_with_its_fold(folds):
         return [ln for ln in text.splitlines() if ln.startswith("average")]
 
     assert avg(res2.output) == avg(res.output) and len(avg(res.output)) == 1
+    # a goal temperature: its own column name, recorded in the JSON; refused when not > 0
+    out_t = root.parent / "eval_t.json"
+    res3 = CliRunner().invoke(
+        main, [*args[:-1], str(out_t), "--threads", "1", "--goal-temperature", "4"]
+    )
+    assert res3.exit_code == 0, res3.output
+    doc_t = json.loads(out_t.read_text())
+    assert doc_t["goal_temperature"] == 4.0 and doc["goal_temperature"] == 1.0
+    assert [r["num_peds"] for r in doc_t["columns"]["DROGON-E Prob-20 (T = 4)"]] == [33, 33, 66]
+    res4 = CliRunner().invoke(main, [*args, "--goal-temperature", "0"])
+    assert res4.exit_code == 2 and "--goal-temperature 0.0: expected > 0" in res4.output
 
 
 def test_evaluate_refuses_a_checkpoint_on_its_training_scenes(folds):
@@ -184,3 +195,23 @@ def test_unknown_scene_is_a_usage_error(tmp_path):
         ],
     )
     assert res.exit_code == 2 and "unknown ETH/UCY scene" in res.output
+
+
+def test_goal_temperature_is_picked_on_the_validation_splits(folds, tmp_path):
+    from tests.conftest import load_bench_script
+
+    gt = load_bench_script("goal_temperature")
+    root, runs = folds
+    out = tmp_path / "t.json"
+    args = ["--ckpt", str(runs), "--data", str(root), "--values", "1,4", "--every", "1"]
+    assert gt.main([*args, "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert sorted(doc["values"]) == ["1", "4"] and doc["picked"] in (1.0, 4.0)
+    for rows in doc["values"].values():  # every fold on its validation file (11 windows)
+        assert [(r["fold"], r["num_peds"]) for r in rows] == [("hotel", 33), ("zara1", 33)]
+    # the lowest mean minFDE wins; ties go to the smaller temperature
+    rows = lambda *f: [{"fde_m": x} for x in f]  # noqa: E731
+    assert gt.pick({"1": rows(1.0, 0.8), "4": rows(0.7, 0.9), "8": rows(0.9, 0.9)}) == 4.0
+    assert gt.pick({"2": rows(0.5), "1": rows(0.5)}) == 1.0
+    with pytest.raises(SystemExit):
+        gt.main([*args[:-4], "--values", "0,2", "--json", str(out)])

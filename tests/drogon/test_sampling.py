@@ -36,3 +36,23 @@ def test_prob_goals_and_weights():
     assert goals.tolist() == [[0, 0, 0, 0]] and w.tolist() == [[0.25] * 4]
     with pytest.raises(ValueError, match="unknown sampling mode"):
         allot_goals(p, 4, "top")
+
+
+def test_goal_temperature_spreads_the_samples_and_keeps_the_weights():
+    p = torch.tensor([[0.81, 0.09, 0.06, 0.04, 0.0]])
+    goals, w = allot_goals(p, 10, "prob", temperature=1.0)
+    assert goals.tolist() == [[0] * 8 + [1, 2]]  # 8.1, 0.9, 0.6, 0.4 -> 8, 1, 1, 0
+    # T = 2: proportions sqrt(p) / sum = 0.5, 0.167, 0.136, 0.111, 0 -> 5, 2, 2, 1, 0 samples
+    goals, w = allot_goals(p, 10, "prob", temperature=2.0)
+    assert goals.tolist() == [[0] * 5 + [1] * 2 + [2] * 2 + [3]]
+    # weights stay S_g's, shared by the samples an intention got
+    torch.testing.assert_close(w[0, :5], torch.full((5,), 0.81 / 5))
+    torch.testing.assert_close(w[0, 9], torch.tensor(0.04))
+    torch.testing.assert_close(w.sum(-1), torch.ones(1))
+    # an intention with probability 0 gets no sample at any temperature
+    assert 4 not in allot_goals(p, 10, "prob", temperature=100.0)[0].tolist()[0]
+    # single and best ignore it
+    assert allot_goals(p, 4, "best", temperature=3.0)[0].tolist() == [[0, 0, 0, 0]]
+    for bad in (0.0, -1.0, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="goal temperature must be a positive number"):
+            allot_goals(p, 10, "prob", temperature=bad)

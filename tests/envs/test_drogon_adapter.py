@@ -116,6 +116,26 @@ def test_agents_that_leave_the_grid_are_handed_over_to_const_vel(tiny_config, sc
     assert handed.valid.all()
 
 
+def test_standing_agents_are_handed_over_only_when_asked(tiny_config, scene):
+    from envs.prediction import const_vel_prediction
+
+    env = _env(scene)  # "b" is parked inside the grid, "a" drives off it
+    cv = const_vel_prediction(env, ("a", "b"), 3, 40)
+    pred = _tiny_predictor(tiny_config, standing="const-vel")
+    out = pred.predict(env, ("a", "b"), num_samples=3, horizon_steps=40)
+    assert pred.last_handed_over == ("a", "b")
+    np.testing.assert_allclose(out.xy_m[1], cv.xy_m[1], atol=1e-5)  # stays where it is
+    # the model's own for the parked car by default, and with the grid hand-over off
+    both = _tiny_predictor(tiny_config, standing="const-vel", outside_grid="model")
+    both.predict(env, ("a", "b"), num_samples=3, horizon_steps=40)
+    assert both.last_handed_over == ("b",)
+    # the speed test: 0.4 m/s stands, 0.6 m/s does not, one step says nothing
+    t = 0.1 * np.arange(1, 41)[None, :, None]
+    paths = np.concatenate([t * np.array([0.4, 0.0]), t * np.array([0.0, 0.6])])
+    np.testing.assert_array_equal(pred.stands(paths), [True, False])
+    assert pred.stands(paths[:, :1]).tolist() == [False, False]
+
+
 def test_the_grid_edge_and_its_margin(tiny_config, scene):
     pred = _tiny_predictor(tiny_config, grid_margin_m=2.0)  # 80 m grid: edge at 40 m
     wfl = np.array([[0.0, -1.0, 10.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # local +x = world +y
@@ -133,3 +153,7 @@ def test_bad_hand_over_settings_are_named(tiny_config):
         _tiny_predictor(tiny_config, outside_grid="drop")
     with pytest.raises(ValueError, match="grid_margin_m=-1.0"):
         _tiny_predictor(tiny_config, grid_margin_m=-1.0)
+    with pytest.raises(
+        ValueError, match=r"unknown standing 'hold'; known: \['model', 'const-vel'\]"
+    ):
+        _tiny_predictor(tiny_config, standing="hold")

@@ -11,7 +11,13 @@ from envs import fastgeom
 from envs import metrics as M
 from envs.geometry import box_corners, boxes_overlap
 from envs.observations import EGO_FEATURES
-from envs.planners import disc_hits, project_on_path, speed_profiles
+from envs.planners import (
+    box_gaps_reference,
+    box_hits,
+    disc_hits,
+    project_on_path,
+    speed_profiles,
+)
 
 EGO_WIDTH = EGO_FEATURES.index("width_m")
 
@@ -245,6 +251,42 @@ def test_disc_hits_equal_reference_near_the_limit():
     assert hits > 100 and misses > 100
 
 
+def test_box_hits_and_gaps_equal_reference_near_the_limit():
+    """Agents placed around the largest centre distance at which the boxes can still come
+    within the margin (the kernel skips far pairs early), headings of every kind."""
+    rng = np.random.default_rng(13)
+    hits = misses = soon = 0
+    for _ in range(150):
+        c, n, k, t = 4, int(rng.integers(1, 6)), int(rng.integers(1, 4)), 15
+        e_xy = np.cumsum(rng.uniform(0, 1.2, (c, t, 1)) * np.array([1.0, 0.3]), axis=1)
+        th = rng.uniform(-0.3, 0.3, (c, t))
+        e_dir = np.stack([np.cos(th), np.sin(th)], -1)
+        e_len, e_wid = 4.5, 1.8
+        a_len, a_wid = rng.uniform(0.5, 12.0, n), rng.uniform(0.5, 2.5, n)
+        margin = rng.uniform(0.0, 1.0, n)
+        reach = margin + 0.5 * np.hypot(a_len, a_wid) + 0.5 * math.hypot(e_len, e_wid)
+        ang = rng.uniform(-math.pi, math.pi, (n, k, t))
+        r = reach[:, None, None] * rng.uniform(0.3, 1.05, (n, k, 1))
+        fut = e_xy[0][None, None] + np.stack([r * np.cos(ang), r * np.sin(ang)], -1)
+        fut[0, 0, :3] = fut[0, 0, 0]  # standing for a while: the heading now is used
+        pos0 = fut[:, 0, 0] - rng.normal(0, 0.5, (n, 2))
+        pos0[0] = fut[0, 0, 0]
+        h = rng.uniform(-math.pi, math.pi, n)
+        h0 = np.stack([np.cos(h), np.sin(h)], -1).astype(np.float32).astype(np.float64)
+        args = (e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, 5)
+        got, want = fastgeom.box_hits(*args), box_hits(*args)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+        np.testing.assert_array_equal(
+            fastgeom.box_gaps(pos0, h0, a_len, a_wid, e_len, e_wid),
+            box_gaps_reference(pos0, h0, a_len, a_wid, e_len, e_wid),
+        )
+        hits += int(want[0].sum())
+        misses += int((~want[0]).sum())
+        soon += int(want[1].sum())
+    assert hits > 100 and misses > 100 and 0 < soon < hits
+
+
 def test_curve_speed_accel_equals_reference():
     from envs.planners import (
         PredictionPlannerParams,
@@ -283,12 +325,13 @@ def test_ego_poses_equal_along_path():
         np.testing.assert_array_equal(got_d, d)
 
 
+@pytest.mark.parametrize("body", ["boxes", "discs"])
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_agent_futures_equal_reference(dtype):
+def test_agent_futures_equal_reference(dtype, body):
     from envs.planners import PredictionPlannerParams, agent_futures, agent_futures_reference
 
     rng = np.random.default_rng(11)
-    p = PredictionPlannerParams()
+    p = PredictionPlannerParams(body=body)
     same = 0
     for trial in range(200):
         obs = _kinematics_obs(rng)

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from envs.geometry import apply, box_corners, boxes_overlap, local_from_world
+from envs.geometry import apply, box_corners, box_distance2, boxes_overlap, local_from_world
 
 
 def test_box_corners_and_overlap():
@@ -42,3 +42,50 @@ def test_clip_number_equals_numpy_clip():
         assert (math.isnan(want) and math.isnan(got)) or (
             want == got and math.copysign(1, want) == math.copysign(1, got)
         ), (x, lo, hi)
+
+
+def _dense_boundary(xy, yaw, length, width, per_edge=120):
+    c = box_corners(np.asarray(xy, float), np.float64(yaw), np.float64(length), np.float64(width))
+    s = np.linspace(0.0, 1.0, per_edge)[:, None]
+    return np.concatenate([c[i] + s * (c[(i + 1) % 4] - c[i]) for i in range(4)])
+
+
+def test_box_distance_matches_overlap_and_sampled_boundaries():
+    """-1 exactly where the separating-axis test of the env's collision check says the
+    boxes intersect; elsewhere the distance between densely sampled outlines."""
+    rng = np.random.default_rng(3)
+    apart = together = 0
+    for _ in range(200):
+        a_yaw, b_yaw = rng.uniform(-math.pi, math.pi, 2)
+        a_l, b_l = rng.uniform(0.5, 12.0, 2)
+        a_w, b_w = rng.uniform(0.5, 2.6, 2)
+        b_xy = rng.uniform(-7.0, 7.0, 2)
+        d2 = float(
+            box_distance2(
+                0.0, 0.0, math.cos(a_yaw), math.sin(a_yaw), a_l / 2, a_w / 2,
+                b_xy[0], b_xy[1], math.cos(b_yaw), math.sin(b_yaw), b_l / 2, b_w / 2,
+            )
+        )  # fmt: skip
+        a_c = box_corners(np.zeros(2), np.float64(a_yaw), np.float64(a_l), np.float64(a_w))
+        b_c = box_corners(b_xy, np.float64(b_yaw), np.float64(b_l), np.float64(b_w))
+        if bool(boxes_overlap(a_c, b_c[None])[0]):
+            assert d2 == -1.0
+            together += 1
+            continue
+        pa = _dense_boundary((0.0, 0.0), a_yaw, a_l, a_w)
+        pb = _dense_boundary(b_xy, b_yaw, b_l, b_w)
+        sampled = np.sqrt(((pa[:, None] - pb[None]) ** 2).sum(-1).min())
+        assert d2 >= 0.0
+        assert math.sqrt(d2) <= sampled + 1e-9 and sampled - math.sqrt(d2) < 0.1
+        apart += 1
+    assert apart > 40 and together > 40
+
+
+def test_box_distance_known_cases():
+    # side by side, 1.2 m between the long sides; nose to tail, 1 m apart
+    assert math.isclose(box_distance2(0, 0, 1, 0, 2.5, 0.9, 0, 3.0, 1, 0, 2.5, 0.9), 1.44)
+    assert math.isclose(box_distance2(0, 0, 1, 0, 2.5, 0.9, 6.0, 0, 1, 0, 2.5, 0.9), 1.0)
+    # crossed at the centre: no corner inside the other box, yet they overlap
+    assert box_distance2(0, 0, 1, 0, 2.5, 0.9, 0, 0, 0, 1, 2.5, 0.9) == -1.0
+    # corner to corner on the diagonal: (1, 1) m apart
+    assert math.isclose(box_distance2(0, 0, 1, 0, 1, 1, 3, 3, 1, 0, 1, 1), 2.0)

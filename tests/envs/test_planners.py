@@ -148,9 +148,9 @@ def test_acc_is_calmer_than_idm_for_a_cut_in_at_equal_speed():
 
 
 def test_prediction_planner_brakes_hard_only_for_an_imminent_conflict():
-    # A car crossing 13 m ahead in 1 s: only emergency braking avoids it, at once.
-    obs = _obs(agents=[(13.0, -10.0, 0.0, 10.0)])
-    near = np.stack([_line(13.0, -10.0, 0.0, 10.0)] * K)
+    # A car crossing 12 m ahead in 1 s: only emergency braking avoids it, at once.
+    obs = _obs(agents=[(12.0, -10.0, 0.0, 10.0)])
+    near = np.stack([_line(12.0, -10.0, 0.0, 10.0)] * K)
     aware = PredictionAwarePlanner()
     a = aware.act(_with_pred(obs, {0: near}))[0]
     assert a <= min(aware.params.emergency_accels_mps2[0], aware.params.accels_mps2[0])
@@ -184,3 +184,30 @@ def test_prediction_planner_uses_every_weighted_sample():
     assert aware.last_risks[2.0] == pytest.approx(0.35, abs=1e-6)
     assert aware.last_risks[-4.0] == 0.0
     assert a < 0.0  # 0.35 > max_risk: it brakes
+
+
+def test_box_bodies_pass_a_car_that_three_discs_brake_for():
+    # A car standing in the next lane 32 m ahead, 3.1 m centre to centre beside the ego's
+    # path: the rectangles stay 1.3 m apart, more than a 1 m margin; three discs of
+    # radius hypot(L/6, W/2) = 1.17 m put them 0.76 m apart, within it, for the profiles
+    # that reach the car within the horizon (+1 and +2 m/s^2).
+    def standing(y):
+        return _with_pred(
+            _obs(agents=[(32.0, y, 0.0, 0.0)]), {0: np.stack([_line(32, y, 0, 0)] * K)}
+        )
+
+    assert PredictionPlannerParams().body == "boxes"
+    boxes = make_planner("prediction", safety_margin_m=1.0)
+    boxes.act(standing(3.1))
+    assert boxes.last_risks[2.0] == 0.0
+    discs = make_planner("prediction", body="discs", safety_margin_m=1.0)
+    discs.act(standing(3.1))
+    assert discs.last_risks[2.0] == 1.0 and discs.last_risks[0.0] == 0.0
+    # 2.5 m centre to centre (0.7 m between the rectangles): within 1 m, not within 0.5 m
+    boxes.act(standing(2.5))
+    assert boxes.last_risks[2.0] == 1.0 and boxes.last_risks[0.0] == 0.0
+    tight = make_planner("prediction", safety_margin_m=0.5)
+    tight.act(standing(2.5))
+    assert tight.last_risks[2.0] == 0.0
+    with pytest.raises(ValueError, match="unknown body model 'capsules'.*boxes"):
+        make_planner("prediction", body="capsules")

@@ -54,8 +54,15 @@ def test_planner_config_reaches_the_planner_and_bad_keys_are_named():
     assert r.exit_code == 2 and "JSON object of objects" in r.output
 
 
+def _settings(planners, **prediction):
+    from envs.planners import PLANNERS
+
+    return {n: PLANNERS[n].settings(**(prediction if n == "prediction" else {})) for n in planners}
+
+
 def _result(pairs, episodes=2, collision=0.0, **cfg):
     config = {
+        "planner_settings": _settings({p for p, _ in pairs}),
         "planners": sorted({p for p, _ in pairs}),
         "predictors": sorted({q for _, q in pairs}),
         "scenarios": ["x"],
@@ -98,6 +105,30 @@ def test_merging_replaces_the_pairs_run_again_and_keeps_the_others():
     assert merged["merged"][0]["pairs"] == [["prediction", "drogon"]]
     with pytest.raises(SuiteError, match=r"episodes: 2 -> 3"):
         merge_results(old, _result([("prediction", "drogon")], episodes=3))
+    # the planner's settings must match too: the new pairs drove with another margin
+    other = _result([("prediction", "drogon")])
+    other["config"]["planner_settings"] = _settings(["prediction"], safety_margin_m=0.7)
+    with pytest.raises(SuiteError, match=r"planner_settings\[prediction\]"):
+        merge_results(old, other)
+    # results that do not say what their planner drove with cannot be merged with it
+    del old["config"]["planner_settings"]
+    with pytest.raises(SuiteError, match="planner_settings"):
+        merge_results(old, new)
+
+
+def test_suite_results_record_the_resolved_planner_settings():
+    from envs.suite import SuiteConfig, planner_settings
+
+    cfg = SuiteConfig(
+        planners=("idm", "prediction"),
+        predictors=("none",),
+        scenarios=("x",),
+        planner_kwargs={"prediction": {"safety_margin_m": 0.7}},
+    )
+    got = planner_settings(cfg)
+    assert got["prediction"]["safety_margin_m"] == 0.7
+    assert got["prediction"]["body"] == "boxes" and "headway_s" in got["prediction"]["idm"]
+    assert got["idm"]["headway_s"] == got["prediction"]["idm"]["headway_s"]
 
 
 def test_update_refuses_a_mismatch_and_leaves_the_file(tmp_path, monkeypatch):
