@@ -17,6 +17,9 @@ By default (``outside_grid="const-vel"``) an agent whose constant-velocity path 
 the horizon leaves the grid (less ``grid_margin_m``) is handed over to Const-Vel, as
 a production stack keeps a learned model to the domain it was trained on;
 ``outside_grid="model"`` keeps DROGON's output for every agent.
+``standing="const-vel"`` hands agents that stand over as well (DROGON gives standing cars
+some motion, and Const-Vel is nearer the truth for them in the loop); it is off by default,
+since in the suite it made the ego more comfortable without completing more routes.
 ``last_handed_over`` holds the agents handed over at the last prediction, and
 ``last_model_prediction`` the model's own output for every agent (before the hand-over).
 
