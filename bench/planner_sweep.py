@@ -122,6 +122,23 @@ def main(argv: list[str] | None = None) -> int:
     from envs.suite import SuiteConfig, run_suite
     from scenarios.atomic import atomic_write_text
 
+    def suite_config(params: dict) -> SuiteConfig:
+        return SuiteConfig(
+            planners=("prediction",),
+            predictors=predictors,
+            scenarios=scenarios,
+            episodes=args.episodes,
+            seed=args.seed,
+            num_samples=args.samples,
+            env={"time_limit_s": args.time_limit_s},
+            planner_kwargs={"prediction": params},
+        )
+
+    try:  # unknown predictors, bad counts: refused before anything runs
+        suite_config(points[0])
+    except ValueError as e:
+        ap.error(str(e))
+
     setup = {
         "scenarios": list(scenarios),
         "episodes_per_scenario": args.episodes,
@@ -149,18 +166,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"sweep {i}/{len(points)} {params}: in {args.json}, skipped", flush=True)
             continue
         print(f"sweep {i}/{len(points)} {params}", flush=True)
-        cfg = SuiteConfig(
-            planners=("prediction",),
-            predictors=predictors,
-            scenarios=scenarios,
-            episodes=args.episodes,
-            seed=args.seed,
-            num_samples=args.samples,
-            env={"time_limit_s": args.time_limit_s},
-            planner_kwargs={"prediction": params},
-        )
         t0 = time.monotonic()
-        res = run_suite(cfg, workers=args.workers)
+        res = run_suite(suite_config(params), workers=args.workers)
         rows = {r["predictor"]: r for r in res["table"]}
         out["points"].append(
             {

@@ -63,3 +63,11 @@ def test_sweep_writes_every_point_and_resumes(sweep, tmp_path, capsys):
     with pytest.raises(SystemExit):
         sweep.main([*args[:-2], "--episodes", "2", "--json", str(out)])
     assert out.read_text() == before
+
+
+def test_an_unknown_predictor_is_refused_before_anything_runs(sweep, tmp_path, capsys):
+    out = tmp_path / "s.json"
+    args = ["--grid", "max_risk=0.1", "--predictors", "const-vl", "--json", str(out)]
+    with pytest.raises(SystemExit):
+        sweep.main(args)
+    assert "unknown predictor 'const-vl'" in capsys.readouterr().err and not out.exists()
