@@ -239,10 +239,10 @@ class PredictionPlannerParams:
             profile is safe; reached without the jerk limit.
         horizon_steps: 10 Hz steps scored (<= the prediction horizon).
         body: the body model of the risk test: ``"boxes"``, each body its ``L x W``
-            rectangle and the margin a true distance between them (:func:`box_hits`, :func:`envs.geometry.box_distance2`),
-            or ``"discs"``, three discs along each body (:func:`disc_hits`; they
-            overstate a car's width by about 0.3 m a side and its length by about
-            0.4 m an end).
+            rectangle and the margin a true distance between them (:func:`box_hits`,
+            :func:`envs.geometry.box_distance2`), or ``"discs"``, three discs along
+            each body (:func:`disc_hits`; they overstate a car's width by about 0.3 m
+            a side and its length by about 0.4 m an end).
         safety_margin_m: extra clearance between the ego's and an agent's bodies.
         max_risk: highest acceptable collision probability of a profile.
         ignore_behind_m: agents this far behind the ego's centre that drive the
