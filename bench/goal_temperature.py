@@ -13,8 +13,9 @@ allotment, larger T gives less likely goals samples of their own.
 Each fold's checkpoint (``RUNS/<scene>/model.safetensors``, one per left-out scene) is
 scored, for every T, on that fold's validation windows (held out of its training scenes,
 every ``--every``-th window), with the same z seed. The JSON holds every fold's
-minADE/minFDE per T and the T with the lowest mean minFDE over the folds, which is the
-value to pass to ``drogon-sim evaluate --goal-temperature`` on the test scenes.
+minADE/minFDE per T, the folds' checkpoints and training steps, and the T with the lowest
+mean minFDE over the folds, which is the value to pass to ``drogon-sim evaluate
+--goal-temperature`` on the test scenes.
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import torch
 
+    from drogon.checkpoint import read_metadata
     from drogon.data.ethucy import ETHUCY_SCENES, load_ethucy
     from drogon.data.protocol import evaluate_samples, fold_checkpoints
     from drogon.predictor import DrogonPredictor
@@ -99,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         "every": args.every,
         "seed": args.seed,
         "checkpoints": {sc: str(folds[sc]) for sc in scenes},
+        "steps": {sc: read_metadata(folds[sc])[1].get("step") for sc in scenes},
         "values": by_t,
         "picked": best,
         "wall_s": round(time.monotonic() - t0, 1),

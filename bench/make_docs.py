@@ -365,57 +365,74 @@ def ethucy() -> str:
     return md_table(["scene", *names, "pedestrians"], rows, "l" + "r" * (len(names) + 1))
 
 
+ETHUCY_GOAL_T = {
+    "ethucy_finetuned_goal_t.json": "ethucy_goal_temperature.json",
+    "ethucy_finetuned_long.json": "ethucy_goal_temperature_long.json",
+}
+"""Each evaluation with a goal temperature -> the validation sweep that picked it (the
+same checkpoints)."""
+
+
+def _fold_steps(t_file: str) -> str:
+    steps = set(load(t_file)["steps"].values())
+    return f"{steps.pop():,} steps" if len(steps) == 1 else "mixed steps"
+
+
 @renderer(
     "ethucy_pretrain",
     "ethucy_drogon_e.json",
     "ethucy_finetuned.json",
-    "ethucy_finetuned_goal_t.json",
+    *ETHUCY_GOAL_T,
+    *ETHUCY_GOAL_T.values(),
 )
 def ethucy_pretrain() -> str:
     """Each ETH/UCY fold trained from scratch and from DROGON-E pretrained on synthetic
-    pedestrians, the same steps, and the pretrained folds with the goal temperature picked
-    on the validation splits; minADE / minFDE of the best of 20 (m)."""
+    pedestrians, the same steps; the pretrained folds with the goal temperature picked on
+    the validation splits, and trained three times as long; minADE / minFDE of the best
+    of 20 (m)."""
     scratch, tuned = load("ethucy_drogon_e.json"), load("ethucy_finetuned.json")
-    warm = load("ethucy_finetuned_goal_t.json")
-    if warm["checkpoints"] != tuned["checkpoints"]:
-        raise ValueError(
-            "ethucy_finetuned_goal_t.json scores other checkpoints than ethucy_finetuned.json"
-        )
     col = next(n for n in scratch["columns"] if n.startswith("DROGON"))
-    col_t = next(n for n in warm["columns"] if n.startswith("DROGON"))
-    a = {r["scene"]: r for r in scratch["columns"][col]}
-    b = {r["scene"]: r for r in tuned["columns"][col]}
-    c = {r["scene"]: r for r in warm["columns"][col_t]}
-    cv = {r["scene"]: r for r in scratch["columns"]["Const-Vel"]}
-    rows = [
-        [scene] + [pair(x[scene]["ade_m"], x[scene]["fde_m"]) for x in (a, b, c, cv)] for scene in a
+    cols = [
+        (f"{col}, from scratch", scratch["columns"][col]),
+        (f"{col}, pretrained on synthetic pedestrians", tuned["columns"][col]),
     ]
-    rows.append(["average in the paper (DROGON)", pair(*PAPER_ETHUCY_AVG_M), "-", "-", "-"])
-    header = [
-        "scene",
-        f"{col}, from scratch",
-        f"{col}, pretrained on synthetic pedestrians",
-        f"{col_t}, pretrained",
-        "Const-Vel",
-    ]
-    return md_table(header, rows, "lrrrr")
+    for ev_file, t_file in ETHUCY_GOAL_T.items():
+        ev, picked = load(ev_file), load(t_file)
+        if ev["checkpoints"] != picked["checkpoints"]:
+            raise ValueError(f"{ev_file} scores other checkpoints than {t_file} picked T for")
+        if ev["goal_temperature"] != picked["picked"]:
+            raise ValueError(
+                f"{ev_file}: T = {ev['goal_temperature']}, {t_file} picked {picked['picked']}"
+            )
+        name = next(n for n in ev["columns"] if n.startswith("DROGON"))
+        cols.append((f"{name}, pretrained, {_fold_steps(t_file)}", ev["columns"][name]))
+    cols.append(("Const-Vel", scratch["columns"]["Const-Vel"]))
+    by = [{r["scene"]: r for r in rows} for _, rows in cols]
+    rows = [[scene] + [pair(x[scene]["ade_m"], x[scene]["fde_m"]) for x in by] for scene in by[0]]
+    rows.append(
+        ["average in the paper (DROGON)", pair(*PAPER_ETHUCY_AVG_M)] + ["-"] * (len(cols) - 1)
+    )
+    return md_table(["scene", *(n for n, _ in cols)], rows, "l" + "r" * len(cols))
 
 
-@renderer("ethucy_goal_temperature", "ethucy_goal_temperature.json")
+@renderer("ethucy_goal_temperature", *ETHUCY_GOAL_T.values())
 def ethucy_goal_temperature() -> str:
     """``bench/goal_temperature.py``: minFDE of each fold on its own validation split per
-    goal temperature, the mean, and the one picked."""
-    res = load("ethucy_goal_temperature.json")
-    folds = [r["fold"] for r in next(iter(res["values"].values()))]
-    rows = []
-    for t, by in sorted(res["values"].items(), key=lambda kv: float(kv[0])):
-        fde = {r["fold"]: r["fde_m"] for r in by}
-        mean = sum(fde.values()) / len(fde)
-        label = f"{float(t):g}" + (" (the paper's allotment)" if float(t) == 1.0 else "")
-        label += " (picked)" if float(t) == res["picked"] else ""
-        rows.append([label, *(f"{fde[f]:.3f}" for f in folds), f"{mean:.3f}"])
-    header = ["goal temperature", *(f"{f} (validation)" for f in folds), "mean"]
-    return md_table(header, rows, "l" + "r" * (len(folds) + 1)) + (
+    goal temperature, the mean, and the one picked; for each set of fold checkpoints."""
+    rows, folds, res = [], [], {}
+    for t_file in ETHUCY_GOAL_T.values():
+        res = load(t_file)
+        folds = [r["fold"] for r in next(iter(res["values"].values()))]
+        for t, by in sorted(res["values"].items(), key=lambda kv: float(kv[0])):
+            fde = {r["fold"]: r["fde_m"] for r in by}
+            mean = sum(fde.values()) / len(fde)
+            label = f"{float(t):g}" + (" (the paper's allotment)" if float(t) == 1.0 else "")
+            label += " (picked)" if float(t) == res["picked"] else ""
+            rows.append(
+                [_fold_steps(t_file), label, *(f"{fde[f]:.3f}" for f in folds), f"{mean:.3f}"]
+            )
+    header = ["folds trained", "goal temperature", *(f"{f} (validation)" for f in folds), "mean"]
+    return md_table(header, rows, "ll" + "r" * (len(folds) + 1)) + (
         f"\n\nBest-of-{res['k']} minFDE (m) of each fold's checkpoint on that fold's validation "
         f"windows (every {res['every']}th), z seed {res['seed']}."
     )

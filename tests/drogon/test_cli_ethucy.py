@@ -207,6 +207,7 @@ def test_goal_temperature_is_picked_on_the_validation_splits(folds, tmp_path):
     assert gt.main([*args, "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
     assert sorted(doc["values"]) == ["1", "4"] and doc["picked"] in (1.0, 4.0)
+    assert doc["steps"] == {"hotel": 2, "zara1": 2}  # FAST trains 2 steps
     for rows in doc["values"].values():  # every fold on its validation file (11 windows)
         assert [(r["fold"], r["num_peds"]) for r in rows] == [("hotel", 33), ("zara1", 33)]
     # the lowest mean minFDE wins; ties go to the smaller temperature
