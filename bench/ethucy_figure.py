@@ -3,6 +3,8 @@
 Usage::
 
     .venv/bin/python bench/ethucy_figure.py --ckpt runs/ethucy --out docs/img/ethucy_samples.png
+    .venv/bin/python bench/ethucy_figure.py --ckpt runs/ethucy-ft3x --goal-temperature 4 \
+        --out docs/img/ethucy_finetuned.png
 
 ``--ckpt`` takes what ``drogon-sim evaluate --data ethucy:PATH --ckpt`` takes (a folder of
 ``<scene>/`` runs, or ``SCENE=CKPT`` entries). Each panel is one test window of a scene,
@@ -42,8 +44,16 @@ def pick_window(samples, min_peds: int = 2, max_peds: int = 5) -> int:
     return best
 
 
-def render(data: Path, ckpts: list[str], out: Path, k: int = BEST_OF_K, seed: int = 0) -> Path:
-    """Draw one panel per scene with a checkpoint; write ``out`` (PNG) atomically."""
+def render(
+    data: Path,
+    ckpts: list[str],
+    out: Path,
+    k: int = BEST_OF_K,
+    seed: int = 0,
+    goal_temperature: float = 1.0,
+) -> Path:
+    """Draw one panel per scene with a checkpoint; write ``out`` (PNG) atomically.
+    ``goal_temperature``: Prob-K's allotment (``drogon-sim evaluate --goal-temperature``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -62,7 +72,9 @@ def render(data: Path, ckpts: list[str], out: Path, k: int = BEST_OF_K, seed: in
         test = load_ethucy(data, scene, "test")
         i = pick_window(test)
         sample = test[i]
-        pred = DrogonPredictor.from_checkpoint(folds[scene], mode="prob", seed=seed)
+        pred = DrogonPredictor.from_checkpoint(
+            folds[scene], mode="prob", seed=seed, goal_temperature=goal_temperature
+        )
         traj = pred.predict(sample, k).trajectories_m  # (N, K, 12, 2)
         ade, fde = min_ade_fde(traj, sample.future_xy_m, sample.future_valid)
         res = float(sample.meta["bev_res_m"])
@@ -86,7 +98,8 @@ def render(data: Path, ckpts: list[str], out: Path, k: int = BEST_OF_K, seed: in
         )
     fig.suptitle(
         f"DROGON-E on ETH/UCY, leave-one-out: past 3.2 s (solid), truth 4.8 s (white dashed), "
-        f"{k} samples (thin)",
+        f"{k} samples (thin)"
+        + (f", goal temperature {goal_temperature:g}" if goal_temperature != 1.0 else ""),
         fontsize=9,
     )
     fig.tight_layout()
@@ -111,12 +124,21 @@ def render(data: Path, ckpts: list[str], out: Path, k: int = BEST_OF_K, seed: in
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True)
 @click.option("--k", default=BEST_OF_K, show_default=True)
 @click.option("--seed", default=0, show_default=True)
-def main(data: Path, ckpts: tuple[str, ...], out: Path, k: int, seed: int) -> None:
+@click.option(
+    "--goal-temperature",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=1.0,
+    show_default=True,
+    help="As drogon-sim evaluate --goal-temperature.",
+)
+def main(
+    data: Path, ckpts: tuple[str, ...], out: Path, k: int, seed: int, goal_temperature: float
+) -> None:
     """Write the ETH/UCY samples figure."""
     import torch
 
     torch.set_num_threads(1)
-    click.echo(f"wrote {render(data, list(ckpts), out, k, seed)}")
+    click.echo(f"wrote {render(data, list(ckpts), out, k, seed, goal_temperature)}")
 
 
 if __name__ == "__main__":
