@@ -216,3 +216,24 @@ def test_goal_temperature_is_picked_on_the_validation_splits(folds, tmp_path):
     assert gt.pick({"2": rows(0.5), "1": rows(0.5)}) == 1.0
     with pytest.raises(SystemExit):
         gt.main([*args[:-4], "--values", "0,2", "--json", str(out)])
+
+
+def test_samples_figure_with_a_goal_temperature(folds, tmp_path):
+    from click.testing import CliRunner as Runner
+
+    from tests.conftest import load_bench_script
+
+    fig = load_bench_script("ethucy_figure")
+    root, runs = folds
+    out = tmp_path / "fig.png"
+    res = Runner().invoke(
+        fig.main,
+        ["--data", str(root), "--ckpt", str(runs), "--out", str(out), "--goal-temperature", "4"],
+    )
+    assert res.exit_code == 0, res.output
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = Runner().invoke(
+        fig.main,
+        ["--data", str(root), "--ckpt", str(runs), "--out", str(out), "--goal-temperature", "0"],
+    )
+    assert bad.exit_code == 2 and "--goal-temperature" in bad.output
