@@ -252,7 +252,7 @@ def _train_ethucy(
 )
 @click.option(
     "--goal-temperature",
-    type=float,
+    type=click.FloatRange(min=0.0, min_open=True),
     default=1.0,
     show_default=True,
     help="Prob-K: allot the K samples in proportion to S_g^(1/T) instead of S_g (T > 1 gives "
@@ -313,8 +313,6 @@ def evaluate_cmd(
     _threads(threads)
     if not ckpts and not predictors:
         raise click.UsageError("give at least one --ckpt or --predictor const-vel")
-    if not goal_temperature > 0.0:
-        raise click.UsageError(f"--goal-temperature {goal_temperature}: expected > 0")
     try:
         stored = [read_metadata(c) for c in ckpts]
     except (CheckpointError, FileNotFoundError, ValueError) as exc:
@@ -420,8 +418,6 @@ def _evaluate_ethucy(
         scenes = tuple(sc for sc in ETHUCY_SCENES if sc in folds) if folds else ETHUCY_SCENES
     scenes = tuple(scenes)
     titles = sorted({VARIANT_TITLES.get(c.variant, c.variant) for c in cfgs.values()})
-    if not goal_temperature > 0.0:
-        raise click.UsageError(f"--goal-temperature {goal_temperature}: expected > 0")
     name = f"{'/'.join(titles)} {sampling.title()}-{k}" if titles else ""
     if name and sampling == "prob" and goal_temperature != 1.0:
         name += f" (T = {goal_temperature:g})"

@@ -150,12 +150,11 @@ class DrogonPredictor:
         seed: int = 0,
         goal_temperature: float = 1.0,
     ) -> None:
-        from drogon.sampling import SAMPLING_MODES, tempered
+        from drogon.sampling import SAMPLING_MODES, check_goal_temperature
 
         if mode not in SAMPLING_MODES:
             raise ValueError(f"unknown sampling mode {mode!r}; known: {list(SAMPLING_MODES)}")
-        tempered(torch.ones(1, 1), goal_temperature)  # refuses a bad temperature now
-        self.goal_temperature = float(goal_temperature)
+        self.goal_temperature = check_goal_temperature(goal_temperature)
         self.model = model.to(device).eval()
         self.cfg = model.cfg
         self.mode = mode

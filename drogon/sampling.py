@@ -45,6 +45,17 @@ def allot_counts(probs: torch.Tensor, k: int) -> torch.Tensor:
     return counts
 
 
+def check_goal_temperature(temperature: float) -> float:
+    """``temperature`` as a float.
+
+    Raises:
+        ValueError: it is not a positive finite number.
+    """
+    if not (isinstance(temperature, (int, float)) and 0.0 < temperature < float("inf")):
+        raise ValueError(f"goal temperature must be a positive number, got {temperature!r}")
+    return float(temperature)
+
+
 def tempered(probs: torch.Tensor, temperature: float) -> torch.Tensor:
     """``probs ** (1 / T)``, renormalised per row: T > 1 flattens, T < 1 sharpens, T = 1
     returns ``probs`` unchanged; an intention of probability 0 keeps 0.
@@ -52,9 +63,7 @@ def tempered(probs: torch.Tensor, temperature: float) -> torch.Tensor:
     Raises:
         ValueError: ``temperature`` is not a positive finite number.
     """
-    if not (isinstance(temperature, (int, float)) and 0.0 < temperature < float("inf")):
-        raise ValueError(f"goal temperature must be a positive number, got {temperature!r}")
-    if temperature == 1.0:
+    if check_goal_temperature(temperature) == 1.0:
         return probs
     q = probs.double().clamp_min(0.0)
     p = torch.where(q > 0.0, q ** (1.0 / temperature), torch.zeros_like(q))  # 0 stays 0

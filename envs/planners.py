@@ -452,7 +452,7 @@ def box_hits(
         f_dir[..., 1],
         a_hl,
         a_hw,
-    )  # (C, n, K, T); fmt: skip
+    )  # (C, n, K, T)
     m = np.broadcast_to(np.asarray(margin_m, np.float64), np.shape(a_len_m))
     hit_t = g2 < (m * m)[None, :, None, None]
     return _hits_and_soon(hit_t, soon_steps)
@@ -598,9 +598,9 @@ class PredictionAwarePlanner(Planner):
        the ego's at the same time step. Bodies are their ``L x W`` rectangles and
        the margin a true distance between them (``body="boxes"``, the default),
        or three discs each (``body="discs"``). An agent already nearer than the
-       margin is scored with its gap now, less 0.1 m, as its margin. A profile's risk is ``1 - prod_agents (1 - sum_k w_k hit_k)``,
-       the probability under the predictor's sample weights that some agent
-       conflicts. Followers (behind, same direction) are not scored: braking for
+       margin is scored with its gap now, less 0.1 m, as its margin. A profile's
+       risk is ``1 - prod_agents (1 - sum_k w_k hit_k)``, the probability under the
+       predictor's sample weights that some agent conflicts. Followers (behind, same direction) are not scored: braking for
        them would only invite a rear-end collision. Agents whose predicted
        swept box never nears the ego's are skipped.
     4. **Choice.** The fastest candidate with risk <= ``max_risk``, capped by

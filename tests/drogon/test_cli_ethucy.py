@@ -113,7 +113,7 @@ def test_evaluate_each_scene_with_its_fold(folds):
     assert doc_t["goal_temperature"] == 4.0 and doc["goal_temperature"] == 1.0
     assert [r["num_peds"] for r in doc_t["columns"]["DROGON-E Prob-20 (T = 4)"]] == [33, 33, 66]
     res4 = CliRunner().invoke(main, [*args, "--goal-temperature", "0"])
-    assert res4.exit_code == 2 and "--goal-temperature 0.0: expected > 0" in res4.output
+    assert res4.exit_code == 2 and "Invalid value for '--goal-temperature'" in res4.output
 
 
 def test_evaluate_refuses_a_checkpoint_on_its_training_scenes(folds):
