@@ -51,9 +51,11 @@ def render(
     k: int = BEST_OF_K,
     seed: int = 0,
     goal_temperature: float = 1.0,
+    latent_scale: float = 1.0,
 ) -> Path:
     """Draw one panel per scene with a checkpoint; write ``out`` (PNG) atomically.
-    ``goal_temperature``: Prob-K's allotment (``drogon-sim evaluate --goal-temperature``)."""
+    ``goal_temperature``, ``latent_scale``: Prob-K's sampling (``drogon-sim evaluate
+    --goal-temperature --latent-scale``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -73,8 +75,9 @@ def render(
         i = pick_window(test)
         sample = test[i]
         pred = DrogonPredictor.from_checkpoint(
-            folds[scene], mode="prob", seed=seed, goal_temperature=goal_temperature
-        )
+            folds[scene], mode="prob", seed=seed, goal_temperature=goal_temperature,
+            latent_scale=latent_scale,
+        )  # fmt: skip
         traj = pred.predict(sample, k).trajectories_m  # (N, K, 12, 2)
         ade, fde = min_ade_fde(traj, sample.future_xy_m, sample.future_valid)
         res = float(sample.meta["bev_res_m"])
@@ -99,7 +102,8 @@ def render(
     fig.suptitle(
         f"DROGON-E on ETH/UCY, leave-one-out: past 3.2 s (solid), truth 4.8 s (white dashed), "
         f"{k} samples (thin)"
-        + (f", goal temperature {goal_temperature:g}" if goal_temperature != 1.0 else ""),
+        + (f", goal temperature {goal_temperature:g}" if goal_temperature != 1.0 else "")
+        + (f", latent scale {latent_scale:g}" if latent_scale != 1.0 else ""),
         fontsize=9,
     )
     fig.tight_layout()
@@ -131,14 +135,28 @@ def render(
     show_default=True,
     help="As drogon-sim evaluate --goal-temperature.",
 )
+@click.option(
+    "--latent-scale",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=1.0,
+    show_default=True,
+    help="As drogon-sim evaluate --latent-scale.",
+)
 def main(
-    data: Path, ckpts: tuple[str, ...], out: Path, k: int, seed: int, goal_temperature: float
+    data: Path,
+    ckpts: tuple[str, ...],
+    out: Path,
+    k: int,
+    seed: int,
+    goal_temperature: float,
+    latent_scale: float,
 ) -> None:
     """Write the ETH/UCY samples figure."""
     import torch
 
     torch.set_num_threads(1)
-    click.echo(f"wrote {render(data, list(ckpts), out, k, seed, goal_temperature)}")
+    path = render(data, list(ckpts), out, k, seed, goal_temperature, latent_scale)
+    click.echo(f"wrote {path}")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,9 @@
 #   INIT_FROM start every fold from these weights (e.g. DROGON-E pretrained on synthetic
 #            pedestrians, docs/real_data.md); default: from scratch
 #   GOAL_TEMPERATURE  Prob-20's goal temperature for the evaluation (default 1, the
-#            paper's; bench/goal_temperature.py picks one on the validation splits)
+#            paper's; bench/sampling_sweep.py picks one on the validation splits)
+#   LATENT_SCALE  Prob-20's z spread for the evaluation (default 1, the paper's; picked
+#            by bench/sampling_sweep.py with the goal temperature)
 # Writes RUNS/<scene>/ (checkpoints, logs), RESULTS.{json,md} and FIGURE.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -44,12 +46,12 @@ for scene in eth hotel univ zara1 zara2; do
 done
 t0=$(date +%s)
 .venv/bin/drogon-sim evaluate --data "ethucy:$DATA" --ckpt "$RUNS" --threads "$THREADS" \
-  --goal-temperature "${GOAL_TEMPERATURE:-1}" --json "$RESULTS.json" > "$RUNS/eval.txt" 2> "$RUNS/eval.err"
+  --goal-temperature "${GOAL_TEMPERATURE:-1}" --latent-scale "${LATENT_SCALE:-1}" --json "$RESULTS.json" > "$RUNS/eval.txt" 2> "$RUNS/eval.err"
 {
   echo "# DROGON-E on ETH/UCY (leave-one-out, obs 8 / pred 12 at 0.4 s)"
   echo
   echo "Best-of-20 minADE / minFDE per pedestrian (m); one checkpoint per fold"
-  echo "(\`bench/ethucy_folds.sh\`, $(date -u +%Y-%m-%d)${INIT_FROM:+, every fold started from $INIT_FROM}${GOAL_TEMPERATURE:+, goal temperature $GOAL_TEMPERATURE})."
+  echo "(\`bench/ethucy_folds.sh\`, $(date -u +%Y-%m-%d)${INIT_FROM:+, every fold started from $INIT_FROM}${GOAL_TEMPERATURE:+, goal temperature $GOAL_TEMPERATURE}${LATENT_SCALE:+, latent scale $LATENT_SCALE})."
   echo
   echo '```'
   grep -v '^wrote ' "$RUNS/eval.txt"
@@ -61,5 +63,6 @@ t0=$(date +%s)
 } > "$RESULTS.md"
 cat "$RUNS/eval.txt"
 echo "evaluated in $(( $(date +%s) - t0 )) s" | tee -a "$RUNS/times.txt"
-.venv/bin/python bench/ethucy_figure.py --data "$DATA" --ckpt "$RUNS" --out "$FIGURE"
+.venv/bin/python bench/ethucy_figure.py --data "$DATA" --ckpt "$RUNS" --out "$FIGURE" \
+  --goal-temperature "${GOAL_TEMPERATURE:-1}" --latent-scale "${LATENT_SCALE:-1}"
 echo "ethucy folds end $(date -u)"

@@ -365,16 +365,18 @@ def ethucy() -> str:
     return md_table(["scene", *names, "pedestrians"], rows, "l" + "r" * (len(names) + 1))
 
 
-ETHUCY_GOAL_T = {
-    "ethucy_finetuned_goal_t.json": "ethucy_goal_temperature.json",
-    "ethucy_finetuned_long.json": "ethucy_goal_temperature_long.json",
+ETHUCY_SAMPLING = {
+    "ethucy_finetuned_sampling.json": "ethucy_sampling.json",
+    "ethucy_finetuned_long.json": "ethucy_sampling_long.json",
 }
-"""Each evaluation with a goal temperature -> the validation sweep that picked it (the
-same checkpoints)."""
+"""Each evaluation with picked sampling settings -> the validation sweep that picked them
+(``bench/sampling_sweep.py``, the same checkpoints)."""
+
+SAMPLING_KEYS = ("goal_temperature", "latent_scale")
 
 
-def _fold_steps(t_file: str) -> str:
-    steps = set(load(t_file)["steps"].values())
+def _fold_steps(sweep_file: str) -> str:
+    steps = set(load(sweep_file)["steps"].values())
     return f"{steps.pop():,} steps" if len(steps) == 1 else "mixed steps"
 
 
@@ -382,12 +384,12 @@ def _fold_steps(t_file: str) -> str:
     "ethucy_pretrain",
     "ethucy_drogon_e.json",
     "ethucy_finetuned.json",
-    *ETHUCY_GOAL_T,
-    *ETHUCY_GOAL_T.values(),
+    *ETHUCY_SAMPLING,
+    *ETHUCY_SAMPLING.values(),
 )
 def ethucy_pretrain() -> str:
     """Each ETH/UCY fold trained from scratch and from DROGON-E pretrained on synthetic
-    pedestrians, the same steps; the pretrained folds with the goal temperature picked on
+    pedestrians, the same steps; the pretrained folds with the sampling settings picked on
     the validation splits, and trained three times as long; minADE / minFDE of the best
     of 20 (m)."""
     scratch, tuned = load("ethucy_drogon_e.json"), load("ethucy_finetuned.json")
@@ -396,16 +398,16 @@ def ethucy_pretrain() -> str:
         (f"{col}, from scratch", scratch["columns"][col]),
         (f"{col}, pretrained on synthetic pedestrians", tuned["columns"][col]),
     ]
-    for ev_file, t_file in ETHUCY_GOAL_T.items():
-        ev, picked = load(ev_file), load(t_file)
-        if ev["checkpoints"] != picked["checkpoints"]:
-            raise ValueError(f"{ev_file} scores other checkpoints than {t_file} picked T for")
-        if ev["goal_temperature"] != picked["picked"]:
-            raise ValueError(
-                f"{ev_file}: T = {ev['goal_temperature']}, {t_file} picked {picked['picked']}"
-            )
+    for ev_file, sweep_file in ETHUCY_SAMPLING.items():
+        ev, sweep = load(ev_file), load(sweep_file)
+        if ev["checkpoints"] != sweep["checkpoints"]:
+            raise ValueError(f"{ev_file} scores other checkpoints than {sweep_file} swept")
+        used = {key: ev.get(key, 1.0) for key in SAMPLING_KEYS}
+        if used != sweep["picked"]:
+            raise ValueError(f"{ev_file} was evaluated with {used}, {sweep_file} picked "
+                             f"{sweep['picked']}")  # fmt: skip
         name = next(n for n in ev["columns"] if n.startswith("DROGON"))
-        cols.append((f"{name}, pretrained, {_fold_steps(t_file)}", ev["columns"][name]))
+        cols.append((f"{name}, pretrained, {_fold_steps(sweep_file)}", ev["columns"][name]))
     cols.append(("Const-Vel", scratch["columns"]["Const-Vel"]))
     by = [{r["scene"]: r for r in rows} for _, rows in cols]
     rows = [[scene] + [pair(x[scene]["ade_m"], x[scene]["fde_m"]) for x in by] for scene in by[0]]
@@ -415,26 +417,38 @@ def ethucy_pretrain() -> str:
     return md_table(["scene", *(n for n, _ in cols)], rows, "l" + "r" * len(cols))
 
 
-@renderer("ethucy_goal_temperature", *ETHUCY_GOAL_T.values())
-def ethucy_goal_temperature() -> str:
-    """``bench/goal_temperature.py``: minFDE of each fold on its own validation split per
-    goal temperature, the mean, and the one picked; for each set of fold checkpoints."""
-    rows, folds, res = [], [], {}
-    for t_file in ETHUCY_GOAL_T.values():
-        res = load(t_file)
-        folds = [r["fold"] for r in next(iter(res["values"].values()))]
-        for t, by in sorted(res["values"].items(), key=lambda kv: float(kv[0])):
-            fde = {r["fold"]: r["fde_m"] for r in by}
-            mean = sum(fde.values()) / len(fde)
-            label = f"{float(t):g}" + (" (the paper's allotment)" if float(t) == 1.0 else "")
-            label += " (picked)" if float(t) == res["picked"] else ""
-            rows.append(
-                [_fold_steps(t_file), label, *(f"{fde[f]:.3f}" for f in folds), f"{mean:.3f}"]
-            )
-    header = ["folds trained", "goal temperature", *(f"{f} (validation)" for f in folds), "mean"]
-    return md_table(header, rows, "ll" + "r" * (len(folds) + 1)) + (
-        f"\n\nBest-of-{res['k']} minFDE (m) of each fold's checkpoint on that fold's validation "
-        f"windows (every {res['every']}th), z seed {res['seed']}."
+@renderer("ethucy_sampling", *ETHUCY_SAMPLING.values())
+def ethucy_sampling() -> str:
+    """``bench/sampling_sweep.py``: the mean over the folds of each fold's validation
+    minFDE, per goal temperature (rows) and latent scale (columns), the picked setting in
+    bold; for each set of fold checkpoints."""
+    rows, scales, sweep = [], [], {}
+    for sweep_file in ETHUCY_SAMPLING.values():
+        sweep = load(sweep_file)
+        grid = {(c["goal_temperature"], c["latent_scale"]): c["mean_fde_m"] for c in sweep["grid"]}
+        temps = sorted({t for t, _ in grid})
+        these = sorted({s for _, s in grid})
+        if scales and these != scales:
+            raise ValueError(f"{sweep_file} sweeps latent scales {these}, the others {scales}")
+        scales = these
+        picked = tuple(sweep["picked"][k] for k in SAMPLING_KEYS)
+        for t in temps:
+            cells = []
+            for sc in scales:
+                v = grid.get((t, sc))
+                cell = "-" if v is None else f"{v:.3f}"
+                cells.append(f"**{cell}**" if (t, sc) == picked else cell)
+            label = f"{t:g}" + (" (the paper's allotment)" if t == 1.0 else "")
+            rows.append([_fold_steps(sweep_file), label, *cells])
+    header = ["folds trained", "goal temperature T", *(
+        f"s = {sc:g}" + (" (the prior)" if sc == 1.0 else "") for sc in scales
+    )]  # fmt: skip
+    folds = [r["fold"] for r in sweep["grid"][0]["folds"]]
+    return md_table(header, rows, "ll" + "r" * len(scales)) + (
+        f"\n\nMean over the folds ({', '.join(folds)}) of the best-of-{sweep['k']} minFDE (m) "
+        f"of each fold's checkpoint on that fold's validation windows (every "
+        f"{sweep['every']}th), z seed {sweep['seed']}; each fold's own figures are in the "
+        "JSON."
     )
 
 

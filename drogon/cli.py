@@ -258,6 +258,14 @@ def _train_ethucy(
     help="Prob-K: allot the K samples in proportion to S_g^(1/T) instead of S_g (T > 1 gives "
     "less likely intentions samples of their own; weights stay S_g's). 1 = the paper's.",
 )
+@click.option(
+    "--latent-scale",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=1.0,
+    show_default=True,
+    help="Best-K/Prob-K: draw z from N(0, s^2 I) instead of the prior N(0, I) (s > 1 spreads "
+    "the samples of one intention wider). 1 = the paper's.",
+)
 def evaluate_cmd(
     ckpts,
     predictors,
@@ -277,6 +285,7 @@ def evaluate_cmd(
     scenes,
     sampling,
     goal_temperature,
+    latent_scale,
 ):
     """Print the single-modal and multi-modal (best-of-K) ADE/FDE tables at 1-4 s.
 
@@ -303,6 +312,7 @@ def evaluate_cmd(
             sampling,
             device,
             goal_temperature,
+            latent_scale,
         )
         return
     from drogon.checkpoint import CheckpointError, read_metadata, training_split
@@ -354,7 +364,10 @@ def evaluate_cmd(
         methods.append(const_vel_method(delta, dt))
     names: set[str] = set()
     for path in ckpts:
-        kw = {"k": k, "device": device, "seed": seed, "goal_temperature": goal_temperature}
+        kw = {
+            "k": k, "device": device, "seed": seed, "goal_temperature": goal_temperature,
+            "latent_scale": latent_scale,
+        }  # fmt: skip
         rows = checkpoint_methods(path, **kw)
         if rows[0].name in names:  # two runs of one variant: tell them apart by folder
             label = Path(path).stem if Path(path).is_file() else Path(path).name
@@ -385,6 +398,7 @@ def _evaluate_ethucy(
     sampling,
     device,
     goal_temperature=1.0,
+    latent_scale=1.0,
 ) -> None:
     """ETH/UCY leave-one-out table: Const-Vel and/or DROGON-E with one checkpoint per fold."""
     from drogon.checkpoint import CheckpointError, read_metadata
@@ -398,6 +412,7 @@ def _evaluate_ethucy(
         results_as_dicts,
         trajectory_only,
     )
+    from drogon.sampling import sampling_label
 
     unknown = sorted(set(scenes) - set(ETHUCY_SCENES))
     if unknown:
@@ -419,14 +434,16 @@ def _evaluate_ethucy(
     scenes = tuple(scenes)
     titles = sorted({VARIANT_TITLES.get(c.variant, c.variant) for c in cfgs.values()})
     name = f"{'/'.join(titles)} {sampling.title()}-{k}" if titles else ""
-    if name and sampling == "prob" and goal_temperature != 1.0:
-        name += f" (T = {goal_temperature:g})"
+    if name:
+        name += sampling_label(goal_temperature if sampling == "prob" else 1.0, latent_scale)
     columns = {}
     try:
         if folds:
             columns[name] = evaluate_ethucy(
                 path,
-                _fold_predict(folds, sampling, seed, device, path, k, goal_temperature),
+                _fold_predict(
+                    folds, sampling, seed, device, path, k, goal_temperature, latent_scale
+                ),
                 scenes,
                 k=k,
                 per_scene=True,
@@ -444,6 +461,7 @@ def _evaluate_ethucy(
             "k": k,
             "sampling": sampling if folds else None,
             "goal_temperature": goal_temperature if folds else None,
+            "latent_scale": latent_scale if folds else None,
             "seed": seed,
             "checkpoints": {sc: str(p) for sc, p in folds.items()},
             "columns": {n: results_as_dicts(rows) for n, rows in columns.items()},
@@ -454,7 +472,7 @@ def _evaluate_ethucy(
         click.echo(f"wrote {p}")
 
 
-def _fold_predict(folds, sampling, seed, device, path, k, goal_temperature=1.0):
+def _fold_predict(folds, sampling, seed, device, path, k, goal_temperature=1.0, latent_scale=1.0):
     """``scene -> predict`` loading that fold's checkpoint, checked against the test samples."""
     from drogon.data.ethucy import load_ethucy
     from drogon.data.protocol import check_config_for_sample
@@ -463,7 +481,7 @@ def _fold_predict(folds, sampling, seed, device, path, k, goal_temperature=1.0):
     def for_scene(scene):
         pred = DrogonPredictor.from_checkpoint(
             folds[scene], mode=sampling, device=device, seed=seed,
-            goal_temperature=goal_temperature,
+            goal_temperature=goal_temperature, latent_scale=latent_scale,
         )  # fmt: skip
         test = load_ethucy(path, scene, "test")
         if len(test):

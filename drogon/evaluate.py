@@ -29,6 +29,7 @@ from tqdm import tqdm
 from drogon.config import VARIANT_TITLES, ModelConfig
 from drogon.metrics import HORIZONS_S, TrajectoryAccumulator, horizon_key
 from drogon.predictor import ConstVelPredictor, DrogonPredictor, Prediction
+from drogon.sampling import sampling_label
 from sim.sample import SceneSample
 
 log = logging.getLogger(__name__)
@@ -88,14 +89,18 @@ def checkpoint_methods(
     name: str | None = None,
     with_mean: bool = True,
     goal_temperature: float = 1.0,
+    latent_scale: float = 1.0,
 ) -> list[Method]:
     """Single-modal, Best-K and Prob-K rows for one checkpoint (one row if deterministic),
     and with ``with_mean`` a Mean-K single-modal row: the weighted mean of the Prob-K
     samples (:func:`mixture_mean`). ``goal_temperature``: Prob-K's allotment
-    (:func:`drogon.sampling.allot_goals`); its row is named with it when not 1."""
+    (:func:`drogon.sampling.allot_goals`), ``latent_scale``: the spread of z for Best-K
+    and Prob-K (:meth:`drogon.model.Drogon.predict`); a row is named with those that are
+    not 1 (:func:`drogon.sampling.sampling_label`)."""
     pred = DrogonPredictor.from_checkpoint(
-        path, mode="single", device=device, seed=seed, goal_temperature=goal_temperature
-    )
+        path, mode="single", device=device, seed=seed, goal_temperature=goal_temperature,
+        latent_scale=latent_scale,
+    )  # fmt: skip
     cfg = pred.cfg
     title = name or VARIANT_TITLES.get(cfg.variant, cfg.variant)
     labels = None
@@ -117,15 +122,15 @@ def checkpoint_methods(
 
         rows.append(
             Method(
-                f"{title}-Best-{k}",
+                f"{title}-Best-{k}{sampling_label(1.0, latent_scale)}",
                 ["multi"],
                 k,
                 lambda ss: pred.predict_many(ss, k, "best"),
                 labels,
             )
         )
-        t_label = "" if goal_temperature == 1.0 else f" (T = {goal_temperature:g})"
-        rows.append(Method(f"{title}-Prob-{k}{t_label}", ["multi"], k, prob, labels))
+        label = sampling_label(goal_temperature, latent_scale)
+        rows.append(Method(f"{title}-Prob-{k}{label}", ["multi"], k, prob, labels))
         if with_mean:
             rows.append(Method(f"{title}-Mean-{k}", ["single"], 1, mean, labels))
     return rows

@@ -53,7 +53,7 @@ from drogon.heatmaps import (
     subcell_argmax_phase,
     target_distributions,
 )
-from drogon.sampling import allot_goals
+from drogon.sampling import allot_goals, check_latent_scale
 
 SPEED_SCALE_MPS = 20.0
 """Velocities are divided by this before entering the past-motion encoder."""
@@ -898,6 +898,7 @@ class Drogon(nn.Module):
         mode: str = "single",
         generator: torch.Generator | None = None,
         goal_temperature: float = 1.0,
+        latent_scale: float = 1.0,
     ) -> dict[str, torch.Tensor]:
         """K trajectories per target agent, Stage 1 once per scene, all samples in one decode.
 
@@ -908,6 +909,10 @@ class Drogon(nn.Module):
             generator: optional RNG for z.
             goal_temperature: ``prob``: allot the samples in proportion to
                 ``S_g^(1/T)`` (:func:`drogon.sampling.allot_goals`); 1 = the paper's.
+            latent_scale: ``best``/``prob``: z is drawn from ``N(0, s^2 I)`` instead of the
+                prior ``N(0, I)``: s > 1 spreads the samples of one intention wider (the
+                test-time "truncation trick" of PECNet, Mangalam et al. 2020, who draw
+                best-of-20 samples with s = 1.3); 1 = the paper's.
 
         Returns:
             dict with ``scene``/``slot`` ``(A,)``, ``trajectories_m (A, K, delta, 2)``
@@ -933,6 +938,8 @@ class Drogon(nn.Module):
                 z = torch.zeros(a * kk, cfg.z_dim, device=q.device)
             else:
                 z = torch.randn(a * kk, cfg.z_dim, device=q.device, generator=generator)
+                if latent_scale != 1.0:
+                    z = z * check_latent_scale(latent_scale)
             u = self.conditioning(q[agent_idx], feat[agent_idx], goals.reshape(-1), z)
         else:
             u = self.conditioning(q[agent_idx], feat[agent_idx], None, None)

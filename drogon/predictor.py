@@ -138,6 +138,8 @@ class DrogonPredictor:
         goal_temperature: ``prob``: the K samples are allotted to the intentions in
             proportion to ``S_g^(1/T)``, their weights staying ``S_g``'s
             (:func:`drogon.sampling.allot_goals`); 1 = the paper's DROGON-Prob-K.
+        latent_scale: ``best``/``prob``: z is drawn from ``N(0, s^2 I)`` rather than the
+            prior (:meth:`drogon.model.Drogon.predict`); 1 = the paper's.
     """
 
     name = "drogon"
@@ -149,12 +151,14 @@ class DrogonPredictor:
         device: str | torch.device = "cpu",
         seed: int = 0,
         goal_temperature: float = 1.0,
+        latent_scale: float = 1.0,
     ) -> None:
-        from drogon.sampling import SAMPLING_MODES, check_goal_temperature
+        from drogon.sampling import SAMPLING_MODES, check_goal_temperature, check_latent_scale
 
         if mode not in SAMPLING_MODES:
             raise ValueError(f"unknown sampling mode {mode!r}; known: {list(SAMPLING_MODES)}")
         self.goal_temperature = check_goal_temperature(goal_temperature)
+        self.latent_scale = check_latent_scale(latent_scale)
         self.model = model.to(device).eval()
         self.cfg = model.cfg
         self.mode = mode
@@ -169,12 +173,16 @@ class DrogonPredictor:
         device: str | torch.device = "cpu",
         seed: int = 0,
         goal_temperature: float = 1.0,
+        latent_scale: float = 1.0,
     ) -> DrogonPredictor:
         """Load ``model.safetensors`` (or a run folder holding it)."""
         from drogon.checkpoint import load_model
 
         model, _ = load_model(path, device)
-        return cls(model, mode=mode, device=device, seed=seed, goal_temperature=goal_temperature)
+        return cls(
+            model, mode=mode, device=device, seed=seed, goal_temperature=goal_temperature,
+            latent_scale=latent_scale,
+        )  # fmt: skip
 
     def _check(self, scene: SceneSample) -> SceneSample:
         cfg = self.cfg
@@ -212,7 +220,7 @@ class DrogonPredictor:
         gen = torch.Generator(device=self.device).manual_seed(self.seed)
         out = self.model.predict(
             batch, k=k, mode=mode or self.mode, generator=gen,
-            goal_temperature=self.goal_temperature,
+            goal_temperature=self.goal_temperature, latent_scale=self.latent_scale,
         )  # fmt: skip
         traj = out["trajectories_m"].float().cpu().numpy()
         weights = out["weights"].float().cpu().numpy()

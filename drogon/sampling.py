@@ -56,6 +56,25 @@ def check_goal_temperature(temperature: float) -> float:
     return float(temperature)
 
 
+def check_latent_scale(scale: float) -> float:
+    """``scale`` as a float.
+
+    Raises:
+        ValueError: it is not a positive finite number.
+    """
+    if not (isinstance(scale, (int, float)) and 0.0 < scale < float("inf")):
+        raise ValueError(f"latent scale must be a positive number, got {scale!r}")
+    return float(scale)
+
+
+def sampling_label(goal_temperature: float = 1.0, latent_scale: float = 1.0) -> str:
+    """`` (T = 4, z scale 1.5)``: the sampling settings that differ from the paper's, for a
+    row name; ``""`` when both are 1."""
+    parts = [f"T = {goal_temperature:g}"] if goal_temperature != 1.0 else []
+    parts += [f"z scale {latent_scale:g}"] if latent_scale != 1.0 else []
+    return f" ({', '.join(parts)})" if parts else ""
+
+
 def tempered(probs: torch.Tensor, temperature: float) -> torch.Tensor:
     """``probs ** (1 / T)``, renormalised per row: T > 1 flattens, T < 1 sharpens, T = 1
     returns ``probs`` unchanged; an intention of probability 0 keeps 0.

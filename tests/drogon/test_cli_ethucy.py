@@ -114,6 +114,19 @@ def test_evaluate_each_scene_with_its_fold(folds):
     assert [r["num_peds"] for r in doc_t["columns"]["DROGON-E Prob-20 (T = 4)"]] == [33, 33, 66]
     res4 = CliRunner().invoke(main, [*args, "--goal-temperature", "0"])
     assert res4.exit_code == 2 and "Invalid value for '--goal-temperature'" in res4.output
+    # a latent scale as well: both in the column name and the JSON; refused when not > 0
+    res5 = CliRunner().invoke(
+        main,
+        [*args[:-1], str(out_t), "--threads", "1", "--goal-temperature", "4",
+         "--latent-scale", "3"],
+    )  # fmt: skip
+    assert res5.exit_code == 0, res5.output
+    doc_s = json.loads(out_t.read_text())
+    assert doc_s["latent_scale"] == 3.0 and doc_t["latent_scale"] == 1.0
+    col = doc_s["columns"]["DROGON-E Prob-20 (T = 4, z scale 3)"]
+    assert [r["num_peds"] for r in col] == [33, 33, 66]
+    res6 = CliRunner().invoke(main, [*args, "--latent-scale", "-1"])
+    assert res6.exit_code == 2 and "Invalid value for '--latent-scale'" in res6.output
 
 
 def test_evaluate_refuses_a_checkpoint_on_its_training_scenes(folds):
@@ -197,28 +210,38 @@ def test_unknown_scene_is_a_usage_error(tmp_path):
     assert res.exit_code == 2 and "unknown ETH/UCY scene" in res.output
 
 
-def test_goal_temperature_is_picked_on_the_validation_splits(folds, tmp_path):
+def test_sampling_settings_are_picked_on_the_validation_splits(folds, tmp_path):
     from tests.conftest import load_bench_script
 
-    gt = load_bench_script("goal_temperature")
+    sw = load_bench_script("sampling_sweep")
     root, runs = folds
     out = tmp_path / "t.json"
-    args = ["--ckpt", str(runs), "--data", str(root), "--values", "1,4", "--every", "1"]
-    assert gt.main([*args, "--json", str(out)]) == 0
+    args = ["--ckpt", str(runs), "--data", str(root), "--temperatures", "1,4", "--every", "1"]
+    assert sw.main([*args, "--scales", "1,2", "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert sorted(doc["values"]) == ["1", "4"] and doc["picked"] in (1.0, 4.0)
+    settings = [(c["goal_temperature"], c["latent_scale"]) for c in doc["grid"]]
+    assert settings == [(1.0, 1.0), (1.0, 2.0), (4.0, 1.0), (4.0, 2.0)]
     assert doc["steps"] == {"hotel": 2, "zara1": 2}  # FAST trains 2 steps
-    for rows in doc["values"].values():  # every fold on its validation file (11 windows)
-        assert [(r["fold"], r["num_peds"]) for r in rows] == [("hotel", 33), ("zara1", 33)]
-    # the lowest mean minFDE wins; ties go to the smaller temperature
-    rows = lambda *f: [{"fde_m": x} for x in f]  # noqa: E731
-    assert gt.pick({"1": rows(1.0, 0.8), "4": rows(0.7, 0.9), "8": rows(0.9, 0.9)}) == 4.0
-    assert gt.pick({"2": rows(0.5), "1": rows(0.5)}) == 1.0
-    with pytest.raises(SystemExit):
-        gt.main([*args[:-4], "--values", "0,2", "--json", str(out)])
+    for cell in doc["grid"]:  # every fold on its validation file (11 windows)
+        assert [(r["fold"], r["num_peds"]) for r in cell["folds"]] == [("hotel", 33), ("zara1", 33)]
+        assert cell["mean_fde_m"] == pytest.approx(sum(r["fde_m"] for r in cell["folds"]) / 2)
+    best = min(doc["grid"], key=lambda c: c["mean_fde_m"])
+    assert doc["picked"] == {k: best[k] for k in ("goal_temperature", "latent_scale")}
+    # the lowest mean minFDE wins; ties go to the paper's side: smaller T, then smaller s
+    cell = lambda t, s, m: {"goal_temperature": t, "latent_scale": s, "mean_fde_m": m}  # noqa: E731
+    grid = [cell(1, 1, 0.9), cell(4, 1, 0.7), cell(4, 2, 0.8)]
+    assert sw.pick(grid) == {"goal_temperature": 4, "latent_scale": 1}
+    assert sw.pick([cell(2, 1, 0.5), cell(1, 3, 0.5), cell(1, 2, 0.5)]) == {
+        "goal_temperature": 1, "latent_scale": 2,
+    }  # fmt: skip
+    for bad in (["--temperatures", "0,2"], ["--scales", "1,x"], ["--scales", "-1"]):
+        with pytest.raises(SystemExit):
+            sw.main([*args[:4], *bad, "--json", str(out)])
+    with pytest.raises(ValueError, match="--scales '1,inf': expected positive numbers"):
+        sw.parse_values("1,inf", "--scales")
 
 
-def test_samples_figure_with_a_goal_temperature(folds, tmp_path):
+def test_samples_figure_with_sampling_settings(folds, tmp_path):
     from click.testing import CliRunner as Runner
 
     from tests.conftest import load_bench_script
@@ -228,8 +251,9 @@ def test_samples_figure_with_a_goal_temperature(folds, tmp_path):
     out = tmp_path / "fig.png"
     res = Runner().invoke(
         fig.main,
-        ["--data", str(root), "--ckpt", str(runs), "--out", str(out), "--goal-temperature", "4"],
-    )
+        ["--data", str(root), "--ckpt", str(runs), "--out", str(out), "--goal-temperature", "4",
+         "--latent-scale", "2"],
+    )  # fmt: skip
     assert res.exit_code == 0, res.output
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     bad = Runner().invoke(

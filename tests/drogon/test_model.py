@@ -142,6 +142,32 @@ def test_prob_k_allots_samples_by_intention(batch):
     torch.testing.assert_close(single[:, 0], single[:, 2])
 
 
+def test_latent_scale_scales_z_and_nothing_else(batch, monkeypatch):
+    torch.manual_seed(0)
+    model = Drogon(make_config("small").model).eval()
+    seen: list[torch.Tensor] = []
+    conditioning = model.conditioning
+
+    def spy(q, feat, goals, z):
+        seen.append(z.clone())
+        return conditioning(q, feat, goals, z)
+
+    monkeypatch.setattr(model, "conditioning", spy)
+    outs = {}
+    for s in (1.0, 2.5):
+        gen = torch.Generator().manual_seed(7)
+        outs[s] = model.predict(batch, k=6, mode="prob", generator=gen, latent_scale=s)
+    torch.testing.assert_close(seen[1], 2.5 * seen[0])  # the same draws, spread 2.5x
+    assert torch.equal(outs[1.0]["goals"], outs[2.5]["goals"])
+    assert torch.equal(outs[1.0]["weights"], outs[2.5]["weights"])
+    assert not torch.allclose(outs[1.0]["trajectories_m"], outs[2.5]["trajectories_m"])
+    # single-modal keeps z = 0 whatever the scale
+    one = model.predict(batch, k=3, mode="single", latent_scale=4.0)["trajectories_m"]
+    torch.testing.assert_close(one, model.predict(batch, k=3, mode="single")["trajectories_m"])
+    with pytest.raises(ValueError, match="latent scale must be a positive number"):
+        model.predict(batch, k=6, mode="best", latent_scale=0.0)
+
+
 def train_tiny(tiny, options: dict, steps: int = 100) -> tuple[float, float, float]:
     """``steps`` AdamW steps on two tiny scenes: (first loss, last loss, wall seconds)."""
     cfg_fn, scene = tiny

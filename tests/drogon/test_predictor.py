@@ -87,3 +87,9 @@ def test_drogon_predictor_from_checkpoint(tmp_path, scene_factory):
     short = dataclasses.replace(s, past_xy_m=s.past_xy_m[:, :5], past_valid=s.past_valid[:, :5])
     with pytest.raises(ValueError, match="tau=10"):
         pred.predict(short)
+    # the latent scale reaches the model: other samples, the same weights; a bad one refused
+    wide = DrogonPredictor.from_checkpoint(path, mode="prob", latent_scale=3.0).predict(hist, 20)
+    assert not np.allclose(wide.trajectories_m, p.trajectories_m)
+    np.testing.assert_array_equal(wide.weights, p.weights)
+    with pytest.raises(ValueError, match="latent scale must be a positive number, got 0"):
+        DrogonPredictor.from_checkpoint(path, latent_scale=0)

@@ -3,7 +3,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from drogon.sampling import allot_counts, allot_goals
+from drogon.sampling import allot_counts, allot_goals, check_latent_scale, sampling_label
 
 
 def test_largest_remainder_allotment():
@@ -56,3 +56,14 @@ def test_goal_temperature_spreads_the_samples_and_keeps_the_weights():
     for bad in (0.0, -1.0, float("inf"), float("nan")):
         with pytest.raises(ValueError, match="goal temperature must be a positive number"):
             allot_goals(p, 10, "prob", temperature=bad)
+
+
+def test_sampling_label_and_latent_scale_check():
+    assert sampling_label() == "" and sampling_label(1, 1.0) == ""
+    assert sampling_label(4.0) == " (T = 4)"
+    assert sampling_label(latent_scale=1.5) == " (z scale 1.5)"
+    assert sampling_label(2, 3) == " (T = 2, z scale 3)"
+    assert check_latent_scale(2) == 2.0
+    for bad in (0.0, -1.0, float("inf"), float("nan"), "2"):
+        with pytest.raises(ValueError, match="latent scale must be a positive number"):
+            check_latent_scale(bad)
