@@ -17,9 +17,15 @@ By default (``outside_grid="const-vel"``) an agent whose constant-velocity path 
 the horizon leaves the grid (less ``grid_margin_m``) is handed over to Const-Vel, as
 a production stack keeps a learned model to the domain it was trained on;
 ``outside_grid="model"`` keeps DROGON's output for every agent.
-``standing="const-vel"`` hands agents that stand over as well (DROGON gives standing cars
-some motion, and Const-Vel is nearer the truth for them in the loop); it is off by default,
-since in the suite it made the ego more comfortable without completing more routes.
+**Standing agents.** DROGON's samples for a car that stands never stand quite still: they
+drift by up to a metre or two over the horizon, in every direction. A car that stands
+either stays or starts, and a start from standstill covers several metres in 4 s, so the
+drift is noise, yet it puts a waiting car's nose into the ego's path often enough to hold
+the ego back at the junction. ``standing="snap"`` keeps the model's starting samples of a
+standing agent (those whose end point is at least ``standing_drift_m`` away) and sets the
+others to standing where it is, their weights unchanged; ``standing="const-vel"`` hands
+standing agents over to Const-Vel altogether (no sample starts); ``standing="model"``
+keeps the model's samples as they are.
 ``last_handed_over`` holds the agents handed over at the last prediction, and
 ``last_model_prediction`` the model's own output for every agent (before the hand-over).
 
@@ -44,12 +50,25 @@ OUTSIDE_GRID = ("const-vel", "model")
 """What :class:`DrogonEnvPredictor` predicts for an agent that leaves its grid:
 Const-Vel's future, or the model's own."""
 
-STANDING = ("model", "const-vel")
+STANDING = ("model", "snap", "const-vel")
 """What :class:`DrogonEnvPredictor` predicts for an agent that stands (slower than
-:data:`STANDING_MPS`): the model's future, or Const-Vel's (it stays where it is)."""
+:data:`STANDING_MPS`): the model's future; the model's future with the samples that drift
+less than ``standing_drift_m`` set to standing (``snap``); or Const-Vel's (it stays where
+it is)."""
 
 STANDING_MPS = 0.5
 """Below this speed (m/s, of its constant-velocity future) an agent counts as standing."""
+
+
+def snap_drift(xy_m: np.ndarray, at_m: np.ndarray, drift_m: float) -> np.ndarray:
+    """Samples ``(N, K, T, 2)`` of standing agents, each sample whose end point is nearer
+    than ``drift_m`` to where its agent stands (``at_m``, ``(N, 1, 2)``) set to standing
+    there for the whole horizon; the others (starts) unchanged. Returns a new array."""
+    xy = np.array(xy_m, copy=True)
+    at = np.asarray(at_m, xy.dtype).reshape(-1, 1, 1, 2)
+    drifts = np.linalg.norm(xy[:, :, -1] - at[:, :, 0], axis=-1) < drift_m  # (N, K)
+    xy[drifts] = np.broadcast_to(at, xy.shape)[drifts]
+    return xy
 
 
 class CheckpointMismatch(ValueError):
@@ -108,12 +127,19 @@ class DrogonEnvPredictor:
             constant-velocity path leaves the grid over to Const-Vel (see the module
             docstring); ``model`` keeps DROGON's output.
         grid_margin_m: the hand-over starts this far inside the grid's edge.
-        standing: one of :data:`STANDING`: ``const-vel`` hands agents that stand over
-            to Const-Vel too; ``model`` (default) keeps DROGON's output for them.
+        standing: one of :data:`STANDING` (see the module docstring): ``snap`` sets the
+            samples of a standing agent that end nearer than ``standing_drift_m`` to
+            standing; ``const-vel`` hands standing agents over to Const-Vel; ``model``
+            keeps DROGON's output for them.
+        standing_drift_m: ``snap``: a standing agent's sample whose end point is at
+            least this far from where the agent stands is a start and is kept.
+        goal_temperature, latent_scale: DROGON's sampling settings
+            (:class:`drogon.predictor.DrogonPredictor`; 1 = the paper's).
 
     Raises:
         ValueError: an unknown ``bev``, ``outside_grid`` or ``standing`` (the message
-            lists the known ones), or a negative ``grid_margin_m``.
+            lists the known ones), a negative ``grid_margin_m`` or a
+            ``standing_drift_m`` that is not positive.
         CheckpointMismatch: at the first prediction in an env whose BEV settings the
             model does not match.
     """
@@ -130,6 +156,9 @@ class DrogonEnvPredictor:
         outside_grid: str = "const-vel",
         grid_margin_m: float = 2.0,
         standing: str = "model",
+        standing_drift_m: float = 2.0,
+        goal_temperature: float = 1.0,
+        latent_scale: float = 1.0,
     ) -> None:
         from drogon.predictor import DrogonPredictor
 
@@ -140,15 +169,21 @@ class DrogonEnvPredictor:
             raise ValueError(f"unknown standing {standing!r}; known: {list(STANDING)}")
         if not grid_margin_m >= 0.0:
             raise ValueError(f"grid_margin_m={grid_margin_m!r}: expected a distance >= 0")
+        if not 0.0 < standing_drift_m < float("inf"):
+            raise ValueError(f"standing_drift_m={standing_drift_m!r}: expected a distance > 0")
+        self.standing_drift_m = float(standing_drift_m)
         self.outside_grid = outside_grid
         self.standing = standing
         self.grid_margin_m = float(grid_margin_m)
         self.last_handed_over: tuple[str, ...] = ()
         self.last_model_prediction: WorldPrediction | None = None
+        sampling = {"goal_temperature": goal_temperature, "latent_scale": latent_scale}
         if model is not None:
-            self.impl = DrogonPredictor(model, mode=mode, seed=seed)
+            self.impl = DrogonPredictor(model, mode=mode, seed=seed, **sampling)
         elif checkpoint is not None:
-            self.impl = DrogonPredictor.from_checkpoint(checkpoint, mode=mode, seed=seed)
+            self.impl = DrogonPredictor.from_checkpoint(
+                checkpoint, mode=mode, seed=seed, **sampling
+            )
         else:
             raise ValueError("DrogonEnvPredictor needs checkpoint=PATH or model=MODEL")
         self.cfg = self.impl.cfg
@@ -218,10 +253,15 @@ class DrogonEnvPredictor:
         if self.standing == "const-vel":
             leaves |= self.stands(cv.xy_m[:, 0])
         leaves &= cv.valid
-        if not leaves.any():
+        snap = np.zeros(len(ids), bool)
+        if self.standing == "snap":
+            snap = self.stands(cv.xy_m[:, 0]) & cv.valid & model.valid & ~leaves
+        if not leaves.any() and not snap.any():
             return model
         xy, weights, valid = model.xy_m.copy(), model.weights.copy(), model.valid.copy()
         xy[leaves], weights[leaves], valid[leaves] = cv.xy_m[leaves], cv.weights[leaves], True
+        if snap.any():
+            xy[snap] = snap_drift(xy[snap], cv.xy_m[snap, 0, :1], self.standing_drift_m)
         self.last_handed_over = tuple(v for v, o in zip(ids, leaves, strict=True) if o)
         return WorldPrediction(ids, xy, weights, model.intention, valid, now)
 

@@ -136,6 +136,45 @@ def test_standing_agents_are_handed_over_only_when_asked(tiny_config, scene):
     assert pred.stands(paths[:, :1]).tolist() == [False, False]
 
 
+def test_snap_drift_keeps_starts_and_stills_the_drift():
+    from envs.drogon_adapter import snap_drift
+
+    t = np.linspace(0.1, 4.0, 40)[:, None]  # (T, 1)
+    at = np.array([[[10.0, 5.0]]])  # (N=1, 1, 2)
+    drift = at[0] + t * np.array([0.3, 0.2])  # (T, 2): ends 1.4 m away, drift
+    start = at[0] + 0.5 * t**2 * np.array([1.0, 0.0])  # 8 m in 4 s: a start
+    back = at[0] + t * np.array([-0.45, 0.0])  # ends 1.8 m away: drift
+    xy = np.stack([drift, start, back])[None]  # (1, K=3, T, 2)
+    out = snap_drift(xy, at, 2.0)
+    np.testing.assert_array_equal(out[0, 0], np.broadcast_to(at[0], (40, 2)))
+    np.testing.assert_array_equal(out[0, 1], xy[0, 1])  # the start is kept
+    np.testing.assert_array_equal(out[0, 2], np.broadcast_to(at[0], (40, 2)))
+    np.testing.assert_array_equal(snap_drift(xy, at, 1.5)[0, 2], xy[0, 2])  # 1.8 m >= 1.5
+    assert not np.shares_memory(out, xy) and xy[0, 0, -1, 0] != 10.0  # the input untouched
+
+
+def test_snap_touches_only_standing_agents(tiny_config, scene):
+    from envs.prediction import const_vel_prediction
+
+    env = _env(scene)  # "b" is parked inside the grid, "a" drives off it
+    cv = const_vel_prediction(env, ("a", "b"), 4, 40)
+    raw_pred = _tiny_predictor(tiny_config, outside_grid="model")
+    raw = raw_pred.predict(env, ("a", "b"), num_samples=4, horizon_steps=40)
+    huge = _tiny_predictor(tiny_config, outside_grid="model", standing="snap",
+                           standing_drift_m=1e6)  # fmt: skip
+    out = huge.predict(env, ("a", "b"), num_samples=4, horizon_steps=40)
+    # every sample of the parked car drifts less than 1e6 m: it stands where it is
+    np.testing.assert_allclose(out.xy_m[1], np.broadcast_to(cv.xy_m[1, 0, :1], (4, 40, 2)))
+    np.testing.assert_allclose(out.weights, raw.weights)  # weights unchanged
+    np.testing.assert_allclose(out.xy_m[0], raw.xy_m[0])  # the moving car: the model's own
+    assert huge.last_handed_over == ()
+    tiny = _tiny_predictor(tiny_config, outside_grid="model", standing="snap",
+                           standing_drift_m=1e-6)  # fmt: skip
+    np.testing.assert_allclose(  # nothing is nearer than 1e-6 m: the model's samples stay
+        tiny.predict(env, ("a", "b"), num_samples=4, horizon_steps=40).xy_m, raw.xy_m
+    )
+
+
 def test_the_grid_edge_and_its_margin(tiny_config, scene):
     pred = _tiny_predictor(tiny_config, grid_margin_m=2.0)  # 80 m grid: edge at 40 m
     wfl = np.array([[0.0, -1.0, 10.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # local +x = world +y
@@ -154,6 +193,9 @@ def test_bad_hand_over_settings_are_named(tiny_config):
     with pytest.raises(ValueError, match="grid_margin_m=-1.0"):
         _tiny_predictor(tiny_config, grid_margin_m=-1.0)
     with pytest.raises(
-        ValueError, match=r"unknown standing 'hold'; known: \['model', 'const-vel'\]"
+        ValueError, match=r"unknown standing 'hold'; known: \['model', 'snap', 'const-vel'\]"
     ):
         _tiny_predictor(tiny_config, standing="hold")
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="standing_drift_m=.*expected a distance > 0"):
+            _tiny_predictor(tiny_config, standing="snap", standing_drift_m=bad)
