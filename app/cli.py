@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "stats": "sim.cli:stats",
     "render": "sim.cli:render",
     "closed-loop": "envs.commands:closed_loop",
+    "explain": "envs.commands:explain",
     "simulate": "sim.cli:simulate",
     "export": "drogon.data.export_cli:export",
     "demo": "app.demo:demo",

@@ -28,6 +28,38 @@ def _drogon_kwargs(checkpoint: str | None, frames: str | None) -> dict:
     return {"drogon": kw} if kw else {}
 
 
+def _predictor_kwargs(
+    predictor_config: str | None, checkpoint: str | None, frames: str | None
+) -> dict:
+    """``--predictor-config``, ``--checkpoint`` and ``--frames`` ->
+    ``SuiteConfig.predictor_kwargs``, each configured predictor built once here so that a
+    bad name or keyword fails before any episode."""
+    from envs.predictors import ENV_PREDICTORS, make_env_predictor
+
+    try:
+        given = json.loads(predictor_config) if predictor_config else {}
+    except json.JSONDecodeError as exc:
+        raise click.UsageError(f"--predictor-config is not valid JSON: {exc}") from None
+    if not isinstance(given, dict) or not all(isinstance(v, dict) for v in given.values()):
+        raise click.UsageError(
+            '--predictor-config must be a JSON object of objects, e.g. \'{"drogon": '
+            '{"standing": "snap"}}\''
+        )
+    out = {name: dict(kw) for name, kw in given.items()}
+    for name, kw in _drogon_kwargs(checkpoint, frames).items():
+        out[name] = {**out.get(name, {}), **kw}
+    for name in given:
+        if name not in ENV_PREDICTORS:
+            raise click.UsageError(
+                f"--predictor-config: unknown predictor {name!r}; known: {sorted(ENV_PREDICTORS)}"
+            )
+        try:
+            make_env_predictor(name, **out[name])
+        except (TypeError, ValueError) as exc:
+            raise click.UsageError(f"--predictor-config: {name}: {exc}") from None
+    return out
+
+
 def _planner_kwargs(planner_config: str | None, policy_path: str | None) -> dict:
     """``--planner-config`` and ``--policy`` -> ``SuiteConfig.planner_kwargs``, each
     planner built once here so that a bad name or field fails before any episode."""
@@ -150,6 +182,12 @@ def _planner_kwargs(planner_config: str | None, policy_path: str | None) -> dict
     '\'{"prediction": {"max_risk": 0.2}}\' (envs.planners.PredictionPlannerParams, IdmParams).',
 )
 @click.option(
+    "--predictor-config",
+    default=None,
+    help="JSON object: per predictor name, builder keyword arguments, e.g. "
+    '\'{"drogon": {"standing": "snap"}}\' (envs.drogon_adapter.DrogonEnvPredictor).',
+)
+@click.option(
     "--json",
     "json_path",
     default=None,
@@ -209,6 +247,7 @@ def closed_loop(
     policy_path,
     env_config,
     planner_config,
+    predictor_config,
     json_path,
     update,
     video_dir,
@@ -253,7 +292,7 @@ def closed_loop(
             num_samples=num_samples,
             horizon_steps=horizon_steps,
             env=env,
-            predictor_kwargs=_drogon_kwargs(checkpoint, frame_source),
+            predictor_kwargs=_predictor_kwargs(predictor_config, checkpoint, frame_source),
             planner_kwargs=planner_kwargs,
             video_dir=video_dir,
             video_episodes=video_episodes,
@@ -300,3 +339,107 @@ def closed_loop(
                 {"table": result["table"], "wall_s": result["wall_s"]}, indent=1, default=str
             )
         )
+
+
+@click.command("explain")
+@click.option("--scenario", default="urban-4way-signal", show_default=True,
+              help="One preset, random:SEED spec or scenario folder.")  # fmt: skip
+@click.option("--episode", required=True, type=click.IntRange(0),
+              help="The episode of the suite (0-based), as closed-loop numbers them.")  # fmt: skip
+@click.option("--seed", default=0, show_default=True, type=int, help="Suite seed.")
+@click.option(
+    "--predictor",
+    default="const-vel",
+    show_default=True,
+    help="One predictor: const-vel, oracle, drogon (or one registered).",
+)
+@click.option("--replan-hz", default=2.0, show_default=True, type=float)
+@click.option(
+    "--samples", "num_samples", default=6, show_default=True, type=click.IntRange(1), help="K."
+)
+@click.option("--horizon-steps", default=40, show_default=True, type=click.IntRange(1, 100))
+@click.option("--checkpoint", default=None, help="DROGON checkpoint (as closed-loop).")
+@click.option("--frames", "frame_source", default=None, type=click.Choice(FRAME_SOURCES))
+@click.option("--env-config", default=None, help="As closed-loop.")
+@click.option("--planner-config", default=None, help="As closed-loop (the prediction planner).")
+@click.option("--predictor-config", default=None, help="As closed-loop.")
+@click.option(
+    "--all", "show_all", is_flag=True, help="Print every decision, not only the held ones."
+)
+@click.option("--json", "json_path", default=None, type=click.Path(dir_okay=False),
+              help="Write the episode's row and every decision here.")  # fmt: skip
+def explain(
+    scenario,
+    episode,
+    seed,
+    predictor,
+    replan_hz,
+    num_samples,
+    horizon_steps,
+    checkpoint,
+    frame_source,
+    env_config,
+    planner_config,
+    predictor_config,
+    show_all,
+    json_path,
+) -> None:
+    """Replay one closed-loop episode of the prediction-aware planner and print why it was
+    held back: at each decision where it commanded less than IDM allowed, the agents whose
+    predicted samples made the profile it wanted risky, and with how much weight.
+
+    The episode is the one ``closed-loop`` runs with the same ``--seed``, ``--scenarios``
+    and settings (``--episode`` counts from 0 per scenario).
+    """
+    from envs.config import ConfigError, IntersectionConfig
+    from envs.explain import explain_episode, format_decision
+    from envs.scenario_source import ScenarioNotFound
+    from envs.suite import SuiteConfig, SuiteError
+    from scenarios.atomic import atomic_write_text
+
+    try:
+        env = json.loads(env_config) if env_config else {}
+    except json.JSONDecodeError as exc:
+        raise click.UsageError(f"--env-config is not valid JSON: {exc}") from None
+    if not isinstance(env, dict):
+        raise click.UsageError("--env-config must be a JSON object")
+    try:
+        IntersectionConfig.from_dict(env, where="--env-config")
+        planner_kwargs = _planner_kwargs(planner_config, None)
+        unknown = sorted(set(planner_kwargs) - {"prediction"})
+        if unknown:
+            raise click.UsageError(f"--planner-config: explain runs the prediction planner only, "
+                                   f"not {unknown}")  # fmt: skip
+        cfg = SuiteConfig(
+            planners=("prediction",),
+            predictors=(predictor,),
+            scenarios=(scenario,),
+            episodes=episode + 1,
+            seed=seed,
+            replan_hz=replan_hz,
+            num_samples=num_samples,
+            horizon_steps=horizon_steps,
+            env=env,
+            predictor_kwargs=_predictor_kwargs(predictor_config, checkpoint, frame_source),
+            planner_kwargs=planner_kwargs,
+        )
+    except (SuiteError, ConfigError) as exc:
+        raise click.UsageError(str(exc)) from None
+    try:
+        out = explain_episode(cfg, scenario, episode)
+    except (ScenarioNotFound, FileNotFoundError, SuiteError, KeyError, ValueError) as exc:
+        raise click.ClickException(str(exc).strip("'\"")) from None
+    held = [d for d in out["decisions"] if d["held"]]
+    for d in out["decisions"] if show_all else held:
+        click.echo(format_decision(d))
+    row = out["row"]
+    click.echo(
+        f"{row['scenario']} episode {row['episode']} (seed {row['seed']}), {predictor}: "
+        f"{row['termination'] or 'running'} after {row.get('sim_s', 0):.1f} s; held back at "
+        f"{len(held)} of {len(out['decisions'])} decisions"
+    )
+    if json_path:
+        p = Path(json_path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(p, json.dumps(out, indent=1, default=str))
+        click.echo(f"wrote {p}")

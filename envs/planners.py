@@ -577,6 +577,39 @@ def agent_futures_reference(
     return sel, fut, w, pos0, h0, a_len, a_wid, a_r, gap_now
 
 
+@dataclass(frozen=True)
+class AgentRisks:
+    """Who makes the comfortable candidates of a decision risky: for each scored agent
+    near the ego (``rows``: rows of ``obs["agents"]``) and each candidate target
+    acceleration (``accels_mps2``), the weight of that agent's predicted samples that
+    come within the margin (``p_agent``, ``(C, n)``); a candidate's risk is
+    ``1 - prod_n (1 - p_agent[c, n])``. Set by :meth:`PredictionAwarePlanner.act`."""
+
+    rows: np.ndarray
+    accels_mps2: np.ndarray
+    p_agent: np.ndarray
+
+    @classmethod
+    def none(cls) -> AgentRisks:
+        return cls(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 0)))
+
+    def for_accel(self, accel_mps2: float) -> dict[int, float]:
+        """``row -> p`` for one candidate, the agents with ``p > 0`` only (``{}`` if the
+        candidate was not scored)."""
+        hit = np.flatnonzero(np.isclose(self.accels_mps2, accel_mps2))
+        if hit.size == 0:
+            return {}
+        col = self.p_agent[hit[0]]
+        return {int(r): float(v) for r, v in zip(self.rows, col, strict=True) if v > 0.0}
+
+    def worst(self) -> dict[int, float]:
+        """``row -> max over candidates of p``, the agents with ``p > 0`` only."""
+        if self.p_agent.size == 0:
+            return {}
+        top = self.p_agent.max(axis=0)
+        return {int(r): float(v) for r, v in zip(self.rows, top, strict=True) if v > 0.0}
+
+
 class PredictionAwarePlanner(Planner):
     """Jerk-limited speed profiles scored against every weighted predicted future.
 
@@ -650,6 +683,7 @@ class PredictionAwarePlanner(Planner):
         self.last_soon_risks: dict[float, float] = {}
         self.last_contact_risks: dict[float, float] = {}
         self.last_contact_soon_risks: dict[float, float] = {}
+        self.last_agent_risks: AgentRisks = AgentRisks.none()
         self._a_prev: float | None = None
         self._stand_s = 0.0
         self._agent_cache: tuple[dict, tuple] | None = None
@@ -733,6 +767,8 @@ class PredictionAwarePlanner(Planner):
             sel, fut, w, pos0, h0 = sel[near], fut[near], w[near], pos0[near], h0[near]
             a_len, a_wid, a_r, gap_now = a_len[near], a_wid[near], a_r[near], gap_now[near]
         if sel.size == 0:
+            if not contact and not emergency:
+                self.last_agent_risks = AgentRisks(sel, accs, np.zeros((len(accs), 0)))
             if not contact:
                 self.last_risks = {**self.last_risks, **risks}
                 self.last_soon_risks = {**self.last_soon_risks, **soon_risks}
@@ -753,6 +789,8 @@ class PredictionAwarePlanner(Planner):
             p_agent = np.clip(np.einsum("nk,cnk->cn", w, h.astype(np.float64)), 0.0, 1.0)
             risk = 1.0 - np.prod(1.0 - p_agent, axis=1)  # (C,)
             out.update({float(a): float(r) for a, r in zip(accs, risk, strict=True)})
+            if h is hit and not contact and not emergency:
+                self.last_agent_risks = AgentRisks(sel, accs, p_agent)
         if not contact:
             self.last_risks = {**self.last_risks, **risks}
             self.last_soon_risks = {**self.last_soon_risks, **soon_risks}
@@ -762,6 +800,7 @@ class PredictionAwarePlanner(Planner):
 
     def act(self, obs: dict) -> np.ndarray:
         p = self.params
+        self.last_agent_risks = AgentRisks.none()
         if self._a_prev is None:
             self._a_prev = float(np.clip(obs["ego"][_E["accel_mps2"]], -p.jerk_down_mps3, 2.0))
         a_cap = self.accel_cap(obs)

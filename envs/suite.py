@@ -320,7 +320,9 @@ def _run_multi_task(task: Task, cfg: SuiteConfig, t0: float) -> list[dict]:
     return sorted(rows, key=lambda r: r["ego"])
 
 
-def _run_task(task: Task, cfg: SuiteConfig, t0: float) -> dict:
+def _run_task(task: Task, cfg: SuiteConfig, t0: float, observer=None) -> dict:
+    """One single-ego episode; ``observer(env, obs, planner, action)``, if given, is
+    called at every decision, before the action is stepped (:mod:`envs.explain`)."""
     from envs.planners import make_planner
     from envs.wrappers import PredictionObservation
 
@@ -338,7 +340,10 @@ def _run_task(task: Task, cfg: SuiteConfig, t0: float) -> dict:
     frames = [base.render()] if task.video else []
     steps = 0
     while True:
-        obs, _, term, trunc, info = env.step(planner.act(obs))
+        action = planner.act(obs)
+        if observer is not None:
+            observer(env, obs, planner, action)
+        obs, _, term, trunc, info = env.step(action)
         steps += 1
         if task.video:
             frames.append(base.render())

@@ -254,3 +254,19 @@ def test_sumo_failures_end_their_episode_and_the_suite_goes_on(scenario_dir, mon
     assert terms[2] not in ("reset_error", "sumo_error")
     assert out["rows"][0]["collision"] is None and out["table"][0]["failed_episodes"] == 2.0
     assert "driving score" in markdown_table(out["table"])
+
+
+def test_predictor_config_reaches_the_predictor_and_bad_keys_are_named():
+    from envs.commands import _predictor_kwargs
+
+    assert _predictor_kwargs(None, None, None) == {}
+    kw = _predictor_kwargs('{"drogon": {"standing": "snap"}}', None, "analytic")
+    assert kw == {"drogon": {"standing": "snap", "bev": "analytic"}}
+    r = CliRunner().invoke(closed_loop, ["--predictor-config", '{"drogon": {"standin": 1}}'])
+    assert r.exit_code == 2 and "drogon" in r.output and "'standin'" in r.output
+    r = CliRunner().invoke(closed_loop, ["--predictor-config", '{"drogon": {"standing": "x"}}'])
+    assert r.exit_code == 2 and "unknown standing 'x'" in r.output
+    r = CliRunner().invoke(closed_loop, ["--predictor-config", '{"psychic": {}}'])
+    assert r.exit_code == 2 and "unknown predictor 'psychic'" in r.output
+    r = CliRunner().invoke(closed_loop, ["--predictor-config", '["drogon"]'])
+    assert r.exit_code == 2 and "JSON object of objects" in r.output
