@@ -638,6 +638,72 @@ def in_loop_accuracy() -> str:
     )
 
 
+@renderer("closed_loop_hold_back", "closed_loop_hold_back.json")
+def closed_loop_hold_back() -> str:
+    """``bench/hold_back.py``: seconds per episode the prediction-aware planner was held
+    back by each predictor, by the kind of agent that did it; over all episodes and over
+    the episodes the predictor lost (timed out where another arrived)."""
+    res = load("closed_loop_hold_back.json")
+    kinds = None
+    rows = []
+    for name, r in res["summary"].items():
+        kinds = list(r["held_s_per_episode_by_kind"])
+        rows.append(
+            [
+                name,
+                "all",
+                f"{r['episodes']:,}",
+                f"{r['arrived']:,}",
+                f"{r['held_s_per_episode']:.2f}",
+            ]
+            + [f"{r['held_s_per_episode_by_kind'][k]:.2f}" for k in kinds]
+        )
+        n = r["timed_out_where_another_arrived"]
+        rows.append(
+            [name, "timed out where another arrived", f"{n:,}", "0", f"{r['held_s_in_those']:.2f}"]
+            + [f"{r['held_s_in_those_by_kind'][k]:.2f}" for k in kinds]
+        )
+    setup = res["setup"]
+    keys = {k for eps in res["episodes"].values() for k in eps}
+    scen = sorted({k.rsplit("/", 1)[0] for k in keys})
+    header = ["prediction", "episodes", "n", "arrived", "held back (s per episode)"] + [
+        f"by {k} agents" for k in (kinds or [])
+    ]
+    return md_table(header, rows, "llrrr" + "r" * len(kinds or [])) + (
+        f"\n\n{', '.join(scen)}, suite seed {setup['seed']}, K = {setup['samples']}, "
+        f"{setup['time_limit_s']:g} s time limit (the suite's episodes). Held back: a decision at "
+        "which the planner commanded less than IDM allowed because the profile it wanted was "
+        "over `max_risk`, charged to the agent with the largest weight of hitting samples."
+    )
+
+
+@renderer("closed_loop_standing", "closed_loop_suite.json", "closed_loop_drogon_snap.json")
+def closed_loop_standing() -> str:
+    """DROGON's standing agents as the model predicts them (the suite's row) and with
+    their drifting samples stilled (``standing="snap"``), beside Const-Vel; the same
+    episodes and settings."""
+    suite, snap = load("closed_loop_suite.json"), load("closed_loop_drogon_snap.json")
+    keys = ("episodes", "seed", "replan_hz", "num_samples", "horizon_steps", "env", "scenarios")
+    a, b = ({k: d["config"][k] for k in keys} for d in (suite, snap))
+    if (
+        a != b
+        or suite["config"]["planner_settings"]["prediction"]
+        != (snap["config"]["planner_settings"]["prediction"])
+    ):
+        raise ValueError(
+            "closed_loop_drogon_snap.json ran other episodes or settings than the suite"
+        )
+    pick = {r["predictor"]: r for r in suite["table"] if r["planner"] == "prediction"}
+    rows = [
+        ("Const-Vel", pick["const-vel"]),
+        ("DROGON, standing agents as the model predicts them (default)", pick["drogon"]),
+        ("DROGON, standing agents' drifting samples stilled (`snap`)", snap["table"][0]),
+    ]
+    return md_table(
+        ["prediction", *SWEEP_COLUMNS], [[n, *sweep_cells(r)] for n, r in rows], "l" + "r" * 7
+    )
+
+
 @renderer("closed_loop", "closed_loop_suite.json")
 def closed_loop() -> str:
     """Planners x predictors, both presets together."""

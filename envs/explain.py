@@ -28,13 +28,43 @@ import time
 import numpy as np
 
 from envs.observations import AGENT_FEATURES, EGO_FEATURES
-from envs.suite import SuiteConfig, SuiteError, Task, _run_task, episode_seed, resolve_roots
+from envs.suite import (
+    SuiteConfig,
+    SuiteError,
+    Task,
+    _run_task,
+    close_worker_env,
+    episode_seed,
+    resolve_roots,
+)
 
 HELD_BY_MPS2 = 0.1
 """A decision counts as held back when the command is this far below ``cap`` (m/s^2)."""
 
 STANDS_BELOW_MPS = 0.5
 """An agent slower than this counts as standing in the records (m/s)."""
+
+AGENT_KINDS = ("vulnerable", "standing", "same direction", "crossing", "oncoming")
+"""How an agent moves relative to the ego (:func:`agent_kind`)."""
+
+PARALLEL_COS = 0.7
+"""Agents heading within about 45 deg of the ego's heading (or of its reverse) count as
+driving the same direction (oncoming); the others as crossing."""
+
+
+def agent_kind(cos_h: float, speed_mps: float, vulnerable: bool) -> str:
+    """One of :data:`AGENT_KINDS`: a pedestrian or cyclist; else standing (slower than
+    :data:`STANDS_BELOW_MPS`); else by its heading in the ego's frame."""
+    if vulnerable:
+        return "vulnerable"
+    if speed_mps < STANDS_BELOW_MPS:
+        return "standing"
+    if cos_h > PARALLEL_COS:
+        return "same direction"
+    if cos_h < -PARALLEL_COS:
+        return "oncoming"
+    return "crossing"
+
 
 _E = {k: i for i, k in enumerate(EGO_FEATURES)}
 _A = {k: i for i, k in enumerate(AGENT_FEATURES)}
@@ -55,6 +85,7 @@ def decision_record(t_s: float, obs: dict, planner, action, ids: tuple[str, ...]
     for row, p in sorted(planner.last_agent_risks.for_accel(wanted).items(), key=lambda kv: -kv[1]):
         a = tab[row]
         speed = float(np.hypot(a[_A["vx_mps"]], a[_A["vy_mps"]]))
+        vulnerable = bool(a[_A["vulnerable"]] > 0.5)
         agents.append(
             {
                 "id": ids[row] if row < len(ids) else str(row),
@@ -63,7 +94,8 @@ def decision_record(t_s: float, obs: dict, planner, action, ids: tuple[str, ...]
                 "y_m": round(float(a[_A["y_m"]]), 2),
                 "speed_mps": round(speed, 2),
                 "stands": speed < STANDS_BELOW_MPS,
-                "vulnerable": bool(a[_A["vulnerable"]] > 0.5),
+                "vulnerable": vulnerable,
+                "kind": agent_kind(float(a[_A["cos_h"]]), speed, vulnerable),
             }
         )
     return {
@@ -116,7 +148,11 @@ def explain_episode(cfg: SuiteConfig, scenario: str, episode: int) -> dict:
         t = 0.1 * len(decisions)
         decisions.append(decision_record(t, obs, planner, action, tuple(u.observed_ids)))
 
-    row = _run_task(task, cfg, time.perf_counter(), observer)
+    try:  # a fresh env, closed after: the episode starts as the suite's does
+        close_worker_env()
+        row = _run_task(task, cfg, time.perf_counter(), observer)
+    finally:
+        close_worker_env()
     return {"row": row, "decisions": decisions}
 
 
@@ -130,6 +166,6 @@ def format_decision(d: dict) -> str:
     )
     who = []
     for a in d["agents"]:
-        moving = "standing" if a["stands"] else f"{a['speed_mps']:.1f} m/s"
+        moving = a["kind"] + ("" if a["stands"] else f", {a['speed_mps']:.1f} m/s")
         who.append(f"{a['id']} p={a['p']:.2f} at ({a['x_m']:+.1f}, {a['y_m']:+.1f}) {moving}")
     return line + ("  <- " + "; ".join(who) if who else "")

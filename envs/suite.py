@@ -175,7 +175,7 @@ def _env_for(task: Task, cfg: SuiteConfig):
 
     import envs  # noqa: F401 - registers the ids
 
-    key = task.scenario_root
+    key = (task.scenario_root, json.dumps(cfg.env, sort_keys=True, default=str))
     if _WORKER.get("env_key") != key:
         if "env" in _WORKER:
             _WORKER.pop("env").close()
@@ -191,10 +191,22 @@ def _env_for(task: Task, cfg: SuiteConfig):
 def _predictor_for(name: str, cfg: SuiteConfig):
     from envs.predictors import make_env_predictor
 
+    kwargs = cfg.predictor_kwargs.get(name, {})
     cache = _WORKER.setdefault("predictors", {})
-    if name not in cache:
-        cache[name] = make_env_predictor(name, **cfg.predictor_kwargs.get(name, {}))
-    return cache[name]
+    key = (
+        name,
+        json.dumps(kwargs, sort_keys=True, default=str),
+    )  # a suite's options, not the last's
+    if key not in cache:
+        cache[key] = make_env_predictor(name, **kwargs)
+    return cache[key]
+
+
+def close_worker_env() -> None:
+    """Close the env this process keeps between the episodes of a suite (if any)."""
+    if "env" in _WORKER:
+        _WORKER.pop("env").close()
+    _WORKER.pop("env_key", None)
 
 
 def _failed_row(task: Task, t0: float, reason: str, exc: Exception) -> dict:
@@ -248,7 +260,8 @@ def run_task(task: Task, cfg: SuiteConfig) -> list[dict]:
 def _frames_of(task: Task) -> str:
     """What the task's predictor reads of the env (``EnvPredictor.frames``); ``-`` if the
     episode failed before its predictor was built."""
-    return str(getattr(_WORKER.get("predictors", {}).get(task.predictor), "frames", "-"))
+    built = [p for (name, _), p in _WORKER.get("predictors", {}).items() if name == task.predictor]
+    return str(getattr(built[-1], "frames", "-")) if built else "-"
 
 
 def _row(task: Task, ep, metrics: dict, steps: int, t0: float, error: str | None) -> dict:
@@ -277,7 +290,7 @@ def _run_multi_task(task: Task, cfg: SuiteConfig, t0: float) -> list[dict]:
     from envs.planners import make_planner
     from envs.wrappers import PredictionObservation
 
-    key = ("multi", task.scenario_root, cfg.egos)
+    key = ("multi", task.scenario_root, cfg.egos, json.dumps(cfg.env, sort_keys=True, default=str))
     if _WORKER.get("env_key") != key:
         if "env" in _WORKER:
             _WORKER.pop("env").close()
@@ -447,9 +460,7 @@ def run_suite(
             for t in tasks:
                 _got(run_task(t, cfg))
         finally:
-            if "env" in _WORKER:
-                _WORKER.pop("env").close()
-                _WORKER.pop("env_key", None)
+            close_worker_env()
     else:
         import multiprocessing as mp
 

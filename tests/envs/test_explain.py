@@ -54,6 +54,7 @@ def test_a_decision_record_says_who_held_the_ego_back():
     assert d["wanted_risk"] > pl.params.max_risk
     assert [a["id"] for a in d["agents"]] == ["crosser"]
     assert d["agents"][0]["speed_mps"] == pytest.approx(8.0) and not d["agents"][0]["stands"]
+    assert d["agents"][0]["kind"] == "crossing"
     line = format_decision(d)
     assert "<- crosser p=" in line and "light  green" in line
     json.dumps(d)  # JSON-ready
@@ -61,6 +62,16 @@ def test_a_decision_record_says_who_held_the_ego_back():
     free = _with_pred(_obs(speed=8.0), {})
     d2 = decision_record(0.0, free, pl, pl.act(free), ())
     assert not d2["held"] and d2["agents"] == []
+
+
+def test_agent_kinds():
+    from envs.explain import agent_kind
+
+    assert agent_kind(1.0, 0.1, True) == "vulnerable"
+    assert agent_kind(1.0, 0.1, False) == "standing"
+    assert agent_kind(0.9, 5.0, False) == "same direction"
+    assert agent_kind(-0.9, 5.0, False) == "oncoming"
+    assert agent_kind(0.0, 5.0, False) == agent_kind(0.69, 5.0, False) == "crossing"
 
 
 def test_explain_refuses_what_it_cannot_replay():
@@ -104,3 +115,20 @@ def test_explain_replays_the_suites_episode(scenario_dir, tmp_path):
     assert [d["t_s"] for d in doc["decisions"][:3]] == [0.0, 0.1, 0.2]
     assert f"episode 1 (seed {suite[1]['seed']})" in r.output
     assert r.output.count("\nt ") + r.output.startswith("t ") == row["steps"]  # --all
+    # the replay leaves nothing behind: a suite run after it gives the same rows
+    strip = lambda rows: [{k: v for k, v in x.items() if k != "wall_s"} for x in rows]  # noqa: E731
+    again = {x["episode"]: x for x in run_suite(cfg)["rows"]}
+    assert strip([again[0], again[1]]) == strip([suite[0], suite[1]])
+
+
+def test_a_process_keeps_one_predictor_per_set_of_options():
+    pytest.importorskip("torch")
+    from envs.suite import SuiteConfig, _predictor_for
+
+    def cfg(**kw):
+        return SuiteConfig(planners=("prediction",), predictors=("drogon",), scenarios=("x",),
+                           predictor_kwargs={"drogon": kw} if kw else {})  # fmt: skip
+
+    plain, snap = _predictor_for("drogon", cfg()), _predictor_for("drogon", cfg(standing="snap"))
+    assert plain is _predictor_for("drogon", cfg())  # built once per process and options
+    assert (plain.standing, snap.standing) == ("model", "snap")  # not the one built first

@@ -1,0 +1,70 @@
+"""``bench/hold_back.py``: held-back seconds by agent kind, per episode and per predictor."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.conftest import load_bench_script
+
+
+@pytest.fixture(scope="module")
+def hb():
+    return load_bench_script("hold_back")
+
+
+def _decision(held, kind=None):
+    return {"held": held, "agents": [{"kind": kind}] if kind else []}
+
+
+def test_an_episode_charges_each_held_decision_to_its_worst_agent(hb):
+    out = {
+        "row": {"termination": "time_limit", "collision": 0.0, "sim_s": 40.0},
+        "decisions": [
+            _decision(True, "standing"),
+            _decision(True, "standing"),
+            _decision(True, "crossing"),
+            _decision(False, "oncoming"),  # not held: not charged
+            _decision(True),  # held with nobody named (cannot happen; not charged)
+        ],
+    }
+    ep = hb.summarize_episode(out)
+    assert ep["held_s"] == 0.4 and not ep["arrived"] and ep["termination"] == "time_limit"
+    assert ep["held_s_by_kind"]["standing"] == 0.2 and ep["held_s_by_kind"]["crossing"] == 0.1
+    assert ep["held_s_by_kind"]["oncoming"] == 0.0
+
+
+def test_the_summary_pairs_the_episodes_of_the_predictors(hb):
+    kinds = ("vulnerable", "standing", "same direction", "crossing", "oncoming")
+
+    def ep(arrived, held, standing=0.0):
+        by = dict.fromkeys(kinds, 0.0) | {"standing": standing}
+        term = "arrived" if arrived else "time_limit"
+        return {"termination": term, "arrived": arrived, "held_s": held, "held_s_by_kind": by}
+
+    episodes = {
+        "const-vel": {"a/0": ep(True, 1.0), "a/1": ep(False, 2.0), "a/2": ep(True, 0.0)},
+        "drogon": {"a/0": ep(False, 9.0, 6.0), "a/1": ep(False, 3.0), "a/2": ep(True, 0.0)},
+    }
+    s = hb.summarize(episodes)
+    assert s["const-vel"]["arrived"] == 2 and s["drogon"]["arrived"] == 1
+    assert s["drogon"]["held_s_per_episode"] == 4.0
+    assert s["drogon"]["held_s_per_episode_by_kind"]["standing"] == 2.0
+    # a/1 times out for both: not a loss of either; a/0 is drogon's only loss
+    assert s["drogon"]["timed_out_where_another_arrived"] == 1
+    assert s["drogon"]["held_s_in_those"] == 9.0
+    assert s["drogon"]["held_s_in_those_by_kind"]["standing"] == 6.0
+    assert s["const-vel"]["timed_out_where_another_arrived"] == 0
+    # only the episodes every predictor has are compared
+    episodes["drogon"].pop("a/2")
+    assert hb.summarize(episodes)["const-vel"]["episodes"] == 2
+
+
+def test_bad_arguments_are_refused(hb, tmp_path):
+    with pytest.raises(SystemExit):
+        hb.main(["--predictors", "psychic", "--json", str(tmp_path / "x.json")])
+    with pytest.raises(SystemExit):
+        hb.main(["--episodes", "0", "--json", str(tmp_path / "x.json")])
+    other = tmp_path / "other.json"
+    other.write_text('{"setup": {"seed": 9}, "episodes": {}}')
+    with pytest.raises(SystemExit):
+        hb.main(["--json", str(other)])
