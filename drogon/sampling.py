@@ -45,26 +45,28 @@ def allot_counts(probs: torch.Tensor, k: int) -> torch.Tensor:
     return counts
 
 
+def _positive(value: float, what: str) -> float:
+    if not (isinstance(value, (int, float)) and 0.0 < value < float("inf")):
+        raise ValueError(f"{what} must be a positive number, got {value!r}")
+    return float(value)
+
+
 def check_goal_temperature(temperature: float) -> float:
     """``temperature`` as a float.
 
     Raises:
         ValueError: it is not a positive finite number.
     """
-    if not (isinstance(temperature, (int, float)) and 0.0 < temperature < float("inf")):
-        raise ValueError(f"goal temperature must be a positive number, got {temperature!r}")
-    return float(temperature)
+    return _positive(temperature, "goal temperature")
 
 
 def check_latent_scale(scale: float) -> float:
-    """``scale`` as a float.
+    """``scale`` as a float (the spread of z, :meth:`drogon.model.Drogon.predict`).
 
     Raises:
         ValueError: it is not a positive finite number.
     """
-    if not (isinstance(scale, (int, float)) and 0.0 < scale < float("inf")):
-        raise ValueError(f"latent scale must be a positive number, got {scale!r}")
-    return float(scale)
+    return _positive(scale, "latent scale")
 
 
 def sampling_label(goal_temperature: float = 1.0, latent_scale: float = 1.0) -> str:

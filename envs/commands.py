@@ -28,6 +28,23 @@ def _drogon_kwargs(checkpoint: str | None, frames: str | None) -> dict:
     return {"drogon": kw} if kw else {}
 
 
+def _per_name_json(text: str | None, option: str, example: str) -> dict[str, dict]:
+    """``option``'s JSON: an object of objects (per name, keyword arguments); ``{}`` if
+    not given.
+
+    Raises:
+        click.UsageError: not valid JSON, or not an object of objects (naming ``option``
+            and showing ``example``).
+    """
+    try:
+        given = json.loads(text) if text else {}
+    except json.JSONDecodeError as exc:
+        raise click.UsageError(f"{option} is not valid JSON: {exc}") from None
+    if not isinstance(given, dict) or not all(isinstance(v, dict) for v in given.values()):
+        raise click.UsageError(f"{option} must be a JSON object of objects, e.g. '{example}'")
+    return given
+
+
 def _predictor_kwargs(
     predictor_config: str | None, checkpoint: str | None, frames: str | None
 ) -> dict:
@@ -36,15 +53,9 @@ def _predictor_kwargs(
     bad name or keyword fails before any episode."""
     from envs.predictors import ENV_PREDICTORS, make_env_predictor
 
-    try:
-        given = json.loads(predictor_config) if predictor_config else {}
-    except json.JSONDecodeError as exc:
-        raise click.UsageError(f"--predictor-config is not valid JSON: {exc}") from None
-    if not isinstance(given, dict) or not all(isinstance(v, dict) for v in given.values()):
-        raise click.UsageError(
-            '--predictor-config must be a JSON object of objects, e.g. \'{"drogon": '
-            '{"standing": "snap"}}\''
-        )
+    given = _per_name_json(
+        predictor_config, "--predictor-config", '{"drogon": {"standing": "snap"}}'
+    )
     out = {name: dict(kw) for name, kw in given.items()}
     for name, kw in _drogon_kwargs(checkpoint, frames).items():
         out[name] = {**out.get(name, {}), **kw}
@@ -65,15 +76,7 @@ def _planner_kwargs(planner_config: str | None, policy_path: str | None) -> dict
     planner built once here so that a bad name or field fails before any episode."""
     from envs.planners import PLANNERS, make_planner
 
-    try:
-        given = json.loads(planner_config) if planner_config else {}
-    except json.JSONDecodeError as exc:
-        raise click.UsageError(f"--planner-config is not valid JSON: {exc}") from None
-    if not isinstance(given, dict) or not all(isinstance(v, dict) for v in given.values()):
-        raise click.UsageError(
-            '--planner-config must be a JSON object of objects, e.g. \'{"prediction": '
-            '{"max_risk": 0.2}}\''
-        )
+    given = _per_name_json(planner_config, "--planner-config", '{"prediction": {"max_risk": 0.2}}')
     out = {name: dict(kw) for name, kw in given.items()}
     for name, kw in out.items():
         if name not in PLANNERS:
