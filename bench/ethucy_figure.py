@@ -3,8 +3,8 @@
 Usage::
 
     .venv/bin/python bench/ethucy_figure.py --ckpt runs/ethucy --out docs/img/ethucy_samples.png
-    .venv/bin/python bench/ethucy_figure.py --ckpt runs/ethucy-ft3x --goal-temperature 4 \
-        --out docs/img/ethucy_finetuned.png
+    .venv/bin/python bench/ethucy_figure.py --ckpt runs/ethucy-ft3x --goal-temperature 2 \
+        --latent-scale 12 --out docs/img/ethucy_finetuned.png
 
 ``--ckpt`` takes what ``drogon-sim evaluate --data ethucy:PATH --ckpt`` takes (a folder of
 ``<scene>/`` runs, or ``SCENE=CKPT`` entries). Each panel is one test window of a scene,
@@ -22,6 +22,7 @@ from pathlib import Path
 import click
 import numpy as np
 
+from drogon.cli import sampling_options
 from drogon.data.ethucy import ETHUCY_SCENES, load_ethucy
 from drogon.data.protocol import BEST_OF_K, fold_checkpoints, min_ade_fde
 from scenarios.atomic import atomic_path
@@ -128,20 +129,7 @@ def render(
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True)
 @click.option("--k", default=BEST_OF_K, show_default=True)
 @click.option("--seed", default=0, show_default=True)
-@click.option(
-    "--goal-temperature",
-    type=click.FloatRange(min=0.0, min_open=True),
-    default=1.0,
-    show_default=True,
-    help="As drogon-sim evaluate --goal-temperature.",
-)
-@click.option(
-    "--latent-scale",
-    type=click.FloatRange(min=0.0, min_open=True),
-    default=1.0,
-    show_default=True,
-    help="As drogon-sim evaluate --latent-scale.",
-)
+@sampling_options
 def main(
     data: Path,
     ckpts: tuple[str, ...],

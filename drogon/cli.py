@@ -36,6 +36,29 @@ def _threads(n: int | None) -> None:
         torch.set_num_threads(n)
 
 
+def sampling_options(f):
+    """``--goal-temperature`` and ``--latent-scale``: DROGON's sampling settings
+    (:class:`drogon.predictor.DrogonPredictor`), both 1 (the paper's) by default."""
+    positive = click.FloatRange(min=0.0, min_open=True)
+    f = click.option(
+        "--latent-scale",
+        type=positive,
+        default=1.0,
+        show_default=True,
+        help="Best-K/Prob-K: draw z from N(0, s^2 I) instead of the prior N(0, I) (s > 1 "
+        "spreads the samples of one intention wider). 1 = the paper's.",
+    )(f)
+    return click.option(
+        "--goal-temperature",
+        type=positive,
+        default=1.0,
+        show_default=True,
+        help="Prob-K: allot the K samples in proportion to S_g^(1/T) instead of S_g (T > 1 "
+        "gives less likely intentions samples of their own; weights stay S_g's). 1 = the "
+        "paper's.",
+    )(f)
+
+
 @click.command("train")
 @click.option("--data", required=True, help="Samples: a generate folder, .npz folder or KIND:PATH.")
 @click.option(
@@ -250,22 +273,7 @@ def _train_ethucy(
     type=click.Choice(["prob", "best"]),
     help="ETH/UCY only: DROGON-Prob-K (intentions in proportion) or DROGON-Best-K.",
 )
-@click.option(
-    "--goal-temperature",
-    type=click.FloatRange(min=0.0, min_open=True),
-    default=1.0,
-    show_default=True,
-    help="Prob-K: allot the K samples in proportion to S_g^(1/T) instead of S_g (T > 1 gives "
-    "less likely intentions samples of their own; weights stay S_g's). 1 = the paper's.",
-)
-@click.option(
-    "--latent-scale",
-    type=click.FloatRange(min=0.0, min_open=True),
-    default=1.0,
-    show_default=True,
-    help="Best-K/Prob-K: draw z from N(0, s^2 I) instead of the prior N(0, I) (s > 1 spreads "
-    "the samples of one intention wider). 1 = the paper's.",
-)
+@sampling_options
 def evaluate_cmd(
     ckpts,
     predictors,

@@ -28,6 +28,28 @@ def _drogon_kwargs(checkpoint: str | None, frames: str | None) -> dict:
     return {"drogon": kw} if kw else {}
 
 
+def _env_overrides(env_config: str | None) -> dict:
+    """``--env-config``'s JSON object, its keys checked against the env's config before
+    any work (``{}`` if not given).
+
+    Raises:
+        click.UsageError: not valid JSON, not an object, or an unknown key (named).
+    """
+    from envs.config import ConfigError, IntersectionConfig
+
+    try:
+        env = json.loads(env_config) if env_config else {}
+    except json.JSONDecodeError as exc:
+        raise click.UsageError(f"--env-config is not valid JSON: {exc}") from None
+    if not isinstance(env, dict):
+        raise click.UsageError("--env-config must be a JSON object")
+    try:
+        IntersectionConfig.from_dict(env, where="--env-config")
+    except ConfigError as exc:
+        raise click.UsageError(str(exc)) from None
+    return env
+
+
 def _per_name_json(text: str | None, option: str, example: str) -> dict[str, dict]:
     """``option``'s JSON: an object of objects (per name, keyword arguments); ``{}`` if
     not given.
@@ -260,7 +282,7 @@ def closed_loop(
     plot_path,
 ) -> None:
     """Run a closed-loop suite and print the planners x predictors table (Markdown)."""
-    from envs.config import ConfigError, IntersectionConfig
+    from envs.config import ConfigError
     from envs.scenario_source import ScenarioNotFound
     from envs.suite import (
         SuiteConfig,
@@ -279,11 +301,8 @@ def closed_loop(
             previous = json.loads(Path(json_path).read_text())
         except json.JSONDecodeError as exc:
             raise click.UsageError(f"--update: {json_path} is not valid JSON: {exc}") from None
+    env = _env_overrides(env_config)
     try:
-        env = json.loads(env_config) if env_config else {}
-        if not isinstance(env, dict):
-            raise click.UsageError("--env-config must be a JSON object")
-        IntersectionConfig.from_dict(env, where="--env-config")  # unknown keys: before any work
         planner_kwargs = _planner_kwargs(planner_config, policy_path)
         cfg = SuiteConfig(
             planners=_names(planners, "planner"),
@@ -301,8 +320,6 @@ def closed_loop(
             video_episodes=video_episodes,
             egos=egos,
         )
-    except json.JSONDecodeError as exc:
-        raise click.UsageError(f"--env-config is not valid JSON: {exc}") from None
     except (SuiteError, ConfigError) as exc:
         raise click.UsageError(str(exc)) from None
     from tqdm import tqdm
@@ -394,20 +411,14 @@ def explain(
     The episode is the one ``closed-loop`` runs with the same ``--seed``, ``--scenarios``
     and settings (``--episode`` counts from 0 per scenario).
     """
-    from envs.config import ConfigError, IntersectionConfig
+    from envs.config import ConfigError
     from envs.explain import explain_episode, format_decision
     from envs.scenario_source import ScenarioNotFound
     from envs.suite import SuiteConfig, SuiteError
     from scenarios.atomic import atomic_write_text
 
+    env = _env_overrides(env_config)
     try:
-        env = json.loads(env_config) if env_config else {}
-    except json.JSONDecodeError as exc:
-        raise click.UsageError(f"--env-config is not valid JSON: {exc}") from None
-    if not isinstance(env, dict):
-        raise click.UsageError("--env-config must be a JSON object")
-    try:
-        IntersectionConfig.from_dict(env, where="--env-config")
         planner_kwargs = _planner_kwargs(planner_config, None)
         unknown = sorted(set(planner_kwargs) - {"prediction"})
         if unknown:

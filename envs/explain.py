@@ -71,10 +71,12 @@ _A = {k: i for i, k in enumerate(AGENT_FEATURES)}
 
 
 def decision_record(t_s: float, obs: dict, planner, action, ids: tuple[str, ...]) -> dict:
-    """One decision of a :class:`~envs.planners.PredictionAwarePlanner` (after its
-    ``act(obs)``) as a JSON-ready dict; ``ids`` names the rows of ``obs["agents"]``."""
+    """One decision of a :class:`~envs.planners.PredictionAwarePlanner`, read from what
+    its ``act(obs)`` just recorded (``last_accel_cap``, ``last_risks``,
+    ``last_agent_risks``), as a JSON-ready dict; ``ids`` names the rows of
+    ``obs["agents"]``."""
     ego = obs["ego"]
-    cap = float(planner.accel_cap(obs))
+    cap = float(planner.last_accel_cap)
     accel = float(np.asarray(action).reshape(-1)[0])
     accs = sorted(float(a) for a in planner.params.accels_mps2)
     within = [a for a in accs if a <= cap]

@@ -591,7 +591,8 @@ class AgentRisks:
 
     @classmethod
     def none(cls) -> AgentRisks:
-        return cls(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 0)))
+        """The empty record (one shared instance: the planner sets it at every decision)."""
+        return _NO_AGENT_RISKS
 
     def for_accel(self, accel_mps2: float) -> dict[int, float]:
         """``row -> p`` for one candidate, the agents with ``p > 0`` only (``{}`` if the
@@ -608,6 +609,9 @@ class AgentRisks:
             return {}
         top = self.p_agent.max(axis=0)
         return {int(r): float(v) for r, v in zip(self.rows, top, strict=True) if v > 0.0}
+
+
+_NO_AGENT_RISKS = AgentRisks(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 0)))
 
 
 class PredictionAwarePlanner(Planner):
@@ -684,6 +688,7 @@ class PredictionAwarePlanner(Planner):
         self.last_contact_risks: dict[float, float] = {}
         self.last_contact_soon_risks: dict[float, float] = {}
         self.last_agent_risks: AgentRisks = AgentRisks.none()
+        self.last_accel_cap: float | None = None
         self._a_prev: float | None = None
         self._stand_s = 0.0
         self._agent_cache: tuple[dict, tuple] | None = None
@@ -697,6 +702,7 @@ class PredictionAwarePlanner(Planner):
         self._a_prev = None
         self._stand_s = 0.0
         self.last_risks = {}
+        self.last_agent_risks, self.last_accel_cap = AgentRisks.none(), None
 
     # ------------------------------------------------------------------ pieces
     def accel_cap(self, obs: dict) -> float:
@@ -803,7 +809,7 @@ class PredictionAwarePlanner(Planner):
         self.last_agent_risks = AgentRisks.none()
         if self._a_prev is None:
             self._a_prev = float(np.clip(obs["ego"][_E["accel_mps2"]], -p.jerk_down_mps3, 2.0))
-        a_cap = self.accel_cap(obs)
+        a_cap = self.last_accel_cap = self.accel_cap(obs)
         self.last_risks, self.last_soon_risks, self.last_contact_soon_risks = {}, {}, {}
         risks = self.profile_risks(obs)
         safe = [a for a, r in risks.items() if r <= p.max_risk]

@@ -48,6 +48,7 @@ def test_a_decision_record_says_who_held_the_ego_back():
     obs = _crossing_obs()
     action = pl.act(obs)
     d = decision_record(1.5, obs, pl, action, ("crosser", "ahead"))
+    assert d["cap_mps2"] == round(pl.accel_cap(obs), 3)  # the cap the decision used
     assert d["t_s"] == 1.5 and d["speed_mps"] == pytest.approx(8.0)
     assert d["wanted_mps2"] == max(a for a in pl.params.accels_mps2 if a <= d["cap_mps2"])
     assert d["held"] and d["accel_mps2"] < d["cap_mps2"]
