@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "render": "sim.cli:render",
     "closed-loop": "envs.commands:closed_loop",
     "explain": "envs.commands:explain",
+    "compare": "envs.commands:compare",
     "simulate": "sim.cli:simulate",
     "export": "drogon.data.export_cli:export",
     "demo": "app.demo:demo",

@@ -704,6 +704,23 @@ def closed_loop_standing() -> str:
     )
 
 
+@renderer("closed_loop_paired", "closed_loop_paired.json")
+def closed_loop_paired() -> str:
+    """``drogon-sim compare``: DROGON against Const-Vel episode by episode, pooled over
+    the suite seeds of the comparison (B - A, 95 % bootstrap interval, p-value)."""
+    from envs.compare import markdown
+
+    d = load("closed_loop_paired.json")
+    seeds = ", ".join(str(s) for s in d["suite_seeds"])
+    return (
+        markdown(d)
+        + f"\n\nA = `{d['a']}`, B = `{d['b']}`: {d['pairs']:,} paired episodes of "
+        + ", ".join(d["scenarios"])
+        + f" (suite seeds {seeds}); interval: stratified bootstrap over pairs, "
+        + f"{d['resamples']:,} draws; McNemar: exact, on the discordant pairs."
+    )
+
+
 @renderer("closed_loop", "closed_loop_suite.json")
 def closed_loop() -> str:
     """Planners x predictors, both presets together."""

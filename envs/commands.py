@@ -457,3 +457,84 @@ def explain(
         p.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(p, json.dumps(out, indent=1, default=str))
         click.echo(f"wrote {p}")
+
+
+@click.command("compare")
+@click.argument("results", nargs=-1, type=click.Path(dir_okay=False))
+@click.option(
+    "--a",
+    "arm_a",
+    required=True,
+    metavar="PLANNER:PREDICTOR[@FILE,...]",
+    help="The reference arm, e.g. prediction:const-vel.",
+)
+@click.option(
+    "--b",
+    "arm_b",
+    required=True,
+    metavar="PLANNER:PREDICTOR[@FILE,...]",
+    help="The arm compared with it, e.g. prediction:drogon or "
+    "prediction:drogon@snap.json (rows from that file only).",
+)
+@click.option(
+    "--metrics",
+    default=None,
+    help="Comma-separated metrics [default: collision, at-fault, completion, comfort, "
+    "progress, time to goal, score, driving score].",
+)
+@click.option(
+    "--resamples",
+    default=10_000,
+    show_default=True,
+    type=click.IntRange(100),
+    help="Bootstrap and randomization draws.",
+)
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the resampling.")
+@click.option("--by-scenario", is_flag=True, help="Also compare per scenario.")
+@click.option(
+    "--plot",
+    "plot_path",
+    default=None,
+    type=click.Path(dir_okay=False),
+    help="Write the differences with their intervals as a PNG.",
+)
+@click.option(
+    "--json",
+    "json_path",
+    default=None,
+    type=click.Path(dir_okay=False),
+    help="Write the comparison here.",
+)
+def compare(results, arm_a, arm_b, metrics, resamples, seed, by_scenario, plot_path, json_path):
+    """Compare two planner/predictor arms of closed-loop suite RESULTS episode by episode.
+
+    Episodes pair by scenario, episode seed and number, so suites of several seeds pool
+    and only the driving differs within a pair. Per metric: both means, B - A with a 95 %
+    stratified bootstrap interval, and a p-value (exact McNemar for 0/1 metrics such as
+    collision and completion, a sign-flip randomization test otherwise).
+    """
+    from envs.compare import Arm, CompareError, markdown, plot_compare
+    from envs.compare import compare as run_compare
+    from scenarios.atomic import atomic_write_text
+
+    try:
+        a, b = Arm.parse(arm_a), Arm.parse(arm_b)
+        names = _names(metrics, "metrics") if metrics is not None else None
+        out = run_compare(a, b, results, metrics=names, resamples=resamples, seed=seed,
+                          by_scenario=by_scenario)  # fmt: skip
+    except CompareError as exc:
+        raise click.UsageError(str(exc)) from None
+    click.echo(f"A = {out['a']}, B = {out['b']}: {out['pairs']} paired episodes "
+               f"({', '.join(out['scenarios'])}; suite seeds {out['suite_seeds']})")  # fmt: skip
+    if out["only_in_a"] or out["only_in_b"]:
+        click.echo(f"unpaired (left out): {out['only_in_a']} of A, {out['only_in_b']} of B")
+    click.echo(markdown(out))
+    for s, m in out.get("by_scenario", {}).items():
+        click.echo(f"\n{s}\n{markdown(out, m)}")
+    if plot_path:
+        click.echo(f"plot: {plot_compare(out, plot_path)}")
+    if json_path:
+        p = Path(json_path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(p, json.dumps(out, indent=1))
+        click.echo(f"wrote {p}")

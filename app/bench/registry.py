@@ -270,6 +270,7 @@ def bench_env(sz: BenchSizes) -> BenchResult:
         "prediction": lambda: mod.run_sumo(sc, "prediction", "const-vel", 2.0, s, seed),
     }
     if sz.env_ceiling:
+        cases["idm_2hz"] = lambda: mod.run_sumo(sc, "idm", "const-vel", 2.0, s, seed, period=5)
         cases["runner"] = lambda: mod.run_runner(sc, s, seed)
         cases["runner_traci"] = lambda: mod.run_runner(sc, s, seed, "traci")
     if sz.env_ceiling:  # the full size also times the vector env
@@ -281,6 +282,10 @@ def bench_env(sz: BenchSizes) -> BenchResult:
     text = {
         "idm": "env sim s per wall s, IDM planner + Const-Vel at 2 Hz, 10 Hz decisions",
         "prediction": "env sim s per wall s, prediction-aware planner + Const-Vel at 2 Hz",
+        "idm_2hz": (
+            "env sim s per wall s, IDM planner + Const-Vel at 2 Hz, 2 Hz decisions "
+            "(policy_period_steps=5; highway-env's policy runs at 1 Hz)"
+        ),
         "runner": "SUMO + sim.runner alone, no env (the ceiling of any env on this runner)",
         "runner_traci": "SUMO + sim.runner alone on traci (a second env in a process), no env",
         "vector1": "env sim s per wall s, IDM + Const-Vel, gymnasium AsyncVectorEnv, 1 worker",
