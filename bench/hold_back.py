@@ -12,7 +12,8 @@ largest weight of hitting samples, by that agent's kind (``envs.explain.AGENT_KI
 a pedestrian or cyclist, a standing agent, one driving the ego's direction, crossing, or
 oncoming). The JSON holds each episode's held-back seconds by kind and its outcome, and
 per predictor the totals, also over the episodes where that predictor times out and
-another arrives. Resumable: a run started again skips the episodes already in the JSON
+another arrives. ``--predictor-config`` sets predictor options as ``closed-loop`` does
+(recorded in the JSON's setup). Resumable: a run started again skips the episodes already in the JSON
 (same settings); the JSON is written after every episode.
 """
 
@@ -100,6 +101,7 @@ def _replay(args: tuple) -> tuple[str, str, dict]:
         episodes=episode + 1, seed=setup["seed"], num_samples=setup["samples"],
         replan_hz=setup["replan_hz"], horizon_steps=setup["horizon_steps"],
         env={"time_limit_s": setup["time_limit_s"]},
+        predictor_kwargs=setup.get("predictor_kwargs", {}),
     )  # fmt: skip
     return (
         predictor,
@@ -121,6 +123,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--replan-hz", type=float, default=2.0)
     ap.add_argument("--horizon-steps", type=int, default=40)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument(
+        "--predictor-config",
+        default=None,
+        help="""predictor options as closed-loop takes them, e.g. '{"drogon": {"standing": "model"}}'""",
+    )
     ap.add_argument("--json", type=Path, required=True)
     args = ap.parse_args(argv)
     if args.episodes < 1 or args.workers < 1 or args.samples < 1:
@@ -140,6 +147,21 @@ def main(argv: list[str] | None = None) -> int:
         "replan_hz": args.replan_hz,
         "horizon_steps": args.horizon_steps,
     }
+    import click
+
+    from envs.commands import _per_name_json
+
+    try:
+        options = _per_name_json(
+            args.predictor_config, "--predictor-config", '{"drogon": {"standing": "model"}}'
+        )
+    except click.UsageError as exc:
+        ap.error(str(exc))
+    unknown = sorted(set(options) - set(predictors))
+    if unknown:
+        ap.error(f"--predictor-config names {unknown}, which --predictors does not run")
+    if options:  # recorded only when given: runs at the defaults keep their setup
+        setup["predictor_kwargs"] = options
     doc = {"setup": setup, "episodes": {p: {} for p in predictors}}
     if args.json.exists():
         old = json.loads(args.json.read_text())

@@ -1,17 +1,17 @@
 """How well predictors forecast inside the closed loop, where the ego is a planner.
 
-    python bench/in_loop_accuracy.py --predictor drogon --scenarios urban-4way-signal,priority-4way \
+    python bench/in_loop_accuracy.py --scenarios urban-4way-signal,priority-4way \
         --episodes 5 --seed 0 --json bench/results/in_loop_accuracy.json
 
 Open-loop tables score a predictor on recorded SUMO traffic. In the closed loop the
 ego is driven by the prediction-aware planner instead, and the others react to it.
 This script drives the suite's episodes (same seeds as ``drogon-sim closed-loop
 --seed S``) with the prediction-aware planner on DROGON's futures (agents that leave
-its grid handed over to Const-Vel, the adapter's default), and scores, on the same
-states, three predictions of every replan: what the planner got (``drogon``), the
-model's own output for every agent before the hand-over (``drogon (model only)``),
-and Const-Vel's. Once the episode is over, each is scored against where the agents
-really went:
+its grid and agents that stand handed over to Const-Vel, the adapter's defaults), and
+scores, on the same states, three predictions of every replan: what the planner got
+(``drogon``), the model's own output for every agent before the hand-over (``drogon
+(model only)``), and Const-Vel's. Once the episode is over, each is scored against
+where the agents really went:
 
 * ``fde_top_m``: error of the most likely sample at the horizon;
 * ``fde_expected_m``: the weight-averaged error over the K samples (what a

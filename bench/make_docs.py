@@ -638,19 +638,34 @@ def in_loop_accuracy() -> str:
     )
 
 
-@renderer("closed_loop_hold_back", "closed_loop_hold_back.json")
+HOLD_BACK_FILES = ("closed_loop_hold_back.json", "closed_loop_hold_back_model.json")
+"""``bench/hold_back.py`` at the defaults, and with DROGON's ``standing="model"``."""
+
+
+@renderer("closed_loop_hold_back", *HOLD_BACK_FILES)
 def closed_loop_hold_back() -> str:
     """``bench/hold_back.py``: seconds per episode the prediction-aware planner was held
     back by each predictor, by the kind of agent that did it; over all episodes and over
-    the episodes the predictor lost (timed out where another arrived)."""
-    res = load("closed_loop_hold_back.json")
+    the episodes the predictor lost (timed out where another arrived). DROGON at the
+    adapter's default, then with ``standing="model"`` (each against Const-Vel)."""
+    res, model = (load(f) for f in HOLD_BACK_FILES)
+    setup = res["setup"]
+    if {k: v for k, v in model["setup"].items() if k != "predictor_kwargs"} != setup:
+        raise ValueError(f"{HOLD_BACK_FILES[1]} replayed other episodes than {HOLD_BACK_FILES[0]}")
+    options = model["setup"].get("predictor_kwargs", {}).get("drogon", {})
+    labelled = [(n, n, r) for n, r in res["summary"].items()]
+    labelled += [
+        (f"drogon, {', '.join(f'{k}: {v}' for k, v in options.items())}", n, r)
+        for n, r in model["summary"].items()
+        if n == "drogon"
+    ]
     kinds = None
     rows = []
-    for name, r in res["summary"].items():
+    for label, _name, r in labelled:
         kinds = list(r["held_s_per_episode_by_kind"])
         rows.append(
             [
-                name,
+                label,
                 "all",
                 f"{r['episodes']:,}",
                 f"{r['arrived']:,}",
@@ -660,10 +675,9 @@ def closed_loop_hold_back() -> str:
         )
         n = r["timed_out_where_another_arrived"]
         rows.append(
-            [name, "timed out where another arrived", f"{n:,}", "0", f"{r['held_s_in_those']:.2f}"]
+            [label, "timed out where another arrived", f"{n:,}", "0", f"{r['held_s_in_those']:.2f}"]
             + [f"{r['held_s_in_those_by_kind'][k]:.2f}" for k in kinds]
         )
-    setup = res["setup"]
     keys = {k for eps in res["episodes"].values() for k in eps}
     scen = sorted({k.rsplit("/", 1)[0] for k in keys})
     header = ["prediction", "episodes", "n", "arrived", "held back (s per episode)"] + [
@@ -673,34 +687,56 @@ def closed_loop_hold_back() -> str:
         f"\n\n{', '.join(scen)}, suite seed {setup['seed']}, K = {setup['samples']}, "
         f"{setup['time_limit_s']:g} s time limit (the suite's episodes). Held back: a decision at "
         "which the planner commanded less than IDM allowed because the profile it wanted was "
-        "over `max_risk`, charged to the agent with the largest weight of hitting samples."
+        "over `max_risk`, charged to the agent with the largest weight of hitting samples. "
+        "*Timed out where another arrived*: against the other predictor of the same file "
+        "(Const-Vel)."
     )
 
 
-@renderer("closed_loop_standing", "closed_loop_suite.json", "closed_loop_drogon_snap.json")
+STANDING_RUNS = ("closed_loop_drogon_model.json", "closed_loop_drogon_snap.json")
+"""DROGON's suite row with ``standing="model"`` and ``"snap"`` (the suite has the default)."""
+
+
+@renderer("closed_loop_standing", "closed_loop_suite.json", *STANDING_RUNS)
 def closed_loop_standing() -> str:
-    """DROGON's standing agents as the model predicts them (the suite's row) and with
-    their drifting samples stilled (``standing="snap"``), beside Const-Vel; the same
-    episodes and settings."""
-    suite, snap = load("closed_loop_suite.json"), load("closed_loop_drogon_snap.json")
+    """DROGON's standing agents handed over to Const-Vel (the default, the suite's row), as
+    the model predicts them, and with their drifting samples stilled, beside Const-Vel;
+    the same episodes and settings."""
+    suite = load("closed_loop_suite.json")
     keys = ("episodes", "seed", "replan_hz", "num_samples", "horizon_steps", "env", "scenarios")
-    a, b = ({k: d["config"][k] for k in keys} for d in (suite, snap))
-    if (
-        a != b
-        or suite["config"]["planner_settings"]["prediction"]
-        != (snap["config"]["planner_settings"]["prediction"])
-    ):
-        raise ValueError(
-            "closed_loop_drogon_snap.json ran other episodes or settings than the suite"
-        )
+    for f in STANDING_RUNS:
+        other = load(f)
+        same = all(suite["config"][k] == other["config"][k] for k in keys)
+        ps = suite["config"]["planner_settings"]["prediction"]
+        if not same or ps != other["config"]["planner_settings"]["prediction"]:
+            raise ValueError(f"{f} ran other episodes or settings than the suite")
     pick = {r["predictor"]: r for r in suite["table"] if r["planner"] == "prediction"}
+    model, snap = (load(f)["table"][0] for f in STANDING_RUNS)
     rows = [
         ("Const-Vel", pick["const-vel"]),
-        ("DROGON, standing agents as the model predicts them (default)", pick["drogon"]),
-        ("DROGON, standing agents' drifting samples stilled (`snap`)", snap["table"][0]),
+        ("DROGON, standing agents handed over to Const-Vel (`const-vel`, default)", pick["drogon"]),
+        ("DROGON, standing agents as the model predicts them (`model`)", model),
+        ("DROGON, standing agents' drifting samples stilled (`snap`)", snap),
     ]
     return md_table(
         ["prediction", *SWEEP_COLUMNS], [[n, *sweep_cells(r)] for n, r in rows], "l" + "r" * 7
+    )
+
+
+@renderer("closed_loop_standing_pick", "closed_loop_standing_pick.json")
+def closed_loop_standing_pick() -> str:
+    """``drogon-sim compare`` of DROGON's ``standing`` settings on the tuning seeds."""
+    from envs.compare import markdown
+
+    d = load("closed_loop_standing_pick.json")
+    seeds = ", ".join(str(s) for s in d["suite_seeds"])
+    return (
+        markdown(d)
+        + '\n\nA = DROGON with `standing="model"`, B = with `standing="const-vel"`: '
+        + f"{d['pairs']:,} paired episodes of "
+        + ", ".join(d["scenarios"])
+        + f" (suite seeds {seeds}, not the suite's); interval: stratified bootstrap over "
+        + f"pairs, {d['resamples']:,} draws; McNemar: exact, on the discordant pairs."
     )
 
 

@@ -18,14 +18,17 @@ the horizon leaves the grid (less ``grid_margin_m``) is handed over to Const-Vel
 a production stack keeps a learned model to the domain it was trained on;
 ``outside_grid="model"`` keeps DROGON's output for every agent.
 **Standing agents.** DROGON's samples for a car that stands never stand quite still: they
-drift by up to a metre or two over the horizon, in every direction. A car that stands
-either stays or starts, and a start from standstill covers several metres in 4 s, so the
-drift is noise, yet it puts a waiting car's nose into the ego's path often enough to hold
-the ego back at the junction. ``standing="snap"`` keeps the model's starting samples of a
+drift by up to a metre or two over the horizon, in every direction, and some start it
+towards each of its likely exits, since the model cannot tell when a car waiting at a red
+light, behind a queue or for a gap will go. In the loop this puts a waiting car's nose
+into the ego's path often enough to hold the ego back at the junction, and on standing
+agents DROGON's futures are further off than Const-Vel's (``bench/in_loop_accuracy.py``).
+By default (``standing="const-vel"``) standing agents are handed over to Const-Vel (they
+stay where they are); the choice was made on suite seeds other than the evaluation suite's
+(``docs/results.md``). ``standing="snap"`` keeps the model's starting samples of a
 standing agent (those whose end point is at least ``standing_drift_m`` away) and sets the
-others to standing where it is, their weights unchanged; ``standing="const-vel"`` hands
-standing agents over to Const-Vel altogether (no sample starts); ``standing="model"``
-keeps the model's samples as they are.
+others to standing where it is, their weights unchanged; ``standing="model"`` keeps the
+model's samples as they are.
 ``last_handed_over`` holds the agents handed over at the last prediction, and
 ``last_model_prediction`` the model's own output for every agent (before the hand-over).
 
@@ -129,8 +132,8 @@ class DrogonEnvPredictor:
         grid_margin_m: the hand-over starts this far inside the grid's edge.
         standing: one of :data:`STANDING` (see the module docstring): ``snap`` sets the
             samples of a standing agent that end nearer than ``standing_drift_m`` to
-            standing; ``const-vel`` hands standing agents over to Const-Vel; ``model``
-            keeps DROGON's output for them.
+            standing; ``const-vel`` (the default) hands standing agents over to
+            Const-Vel; ``model`` keeps DROGON's output for them.
         standing_drift_m: ``snap``: a standing agent's sample whose end point is at
             least this far from where the agent stands is a start and is kept.
         goal_temperature, latent_scale: DROGON's sampling settings
@@ -155,7 +158,7 @@ class DrogonEnvPredictor:
         seed: int = 0,
         outside_grid: str = "const-vel",
         grid_margin_m: float = 2.0,
-        standing: str = "model",
+        standing: str = "const-vel",
         standing_drift_m: float = 2.0,
         goal_temperature: float = 1.0,
         latent_scale: float = 1.0,

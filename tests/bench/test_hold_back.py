@@ -68,3 +68,20 @@ def test_bad_arguments_are_refused(hb, tmp_path):
     other.write_text('{"setup": {"seed": 9}, "episodes": {}}')
     with pytest.raises(SystemExit):
         hb.main(["--json", str(other)])
+
+
+def test_predictor_options_are_checked_and_recorded(hb, tmp_path, capsys):
+    out = tmp_path / "x.json"
+    with pytest.raises(SystemExit):
+        hb.main(["--predictor-config", "{nope", "--json", str(out)])
+    assert "not valid JSON" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        hb.main(["--predictors", "const-vel", "--predictor-config",
+                 '{"drogon": {"standing": "model"}}', "--json", str(out)])  # fmt: skip
+    assert "which --predictors does not run" in capsys.readouterr().err
+    # a JSON made with other options is not resumed
+    out.write_text('{"setup": {"seed": 0, "samples": 20, "time_limit_s": 40.0, "replan_hz": 2.0,'
+                   ' "horizon_steps": 40}, "episodes": {}}')  # fmt: skip
+    with pytest.raises(SystemExit):
+        hb.main(["--predictor-config", '{"drogon": {"standing": "model"}}', "--json", str(out)])
+    assert "another setup" in capsys.readouterr().err

@@ -103,10 +103,10 @@ def test_agents_that_leave_the_grid_are_handed_over_to_const_vel(tiny_config, sc
     # "a" drives +x at 8 m/s some 33 m ahead of the grid's centre: its straight path
     # leaves the 80 m grid within 4 s; "b" is parked well inside.
     cv = const_vel_prediction(env, ("a", "b"), 3, 40)
-    pred = _tiny_predictor(tiny_config)
+    pred = _tiny_predictor(tiny_config, standing="model")  # the parked car stays DROGON's
     handed = pred.predict(env, ("a", "b"), num_samples=3, horizon_steps=40)
     assert pred.last_handed_over == ("a",)
-    raw_pred = _tiny_predictor(tiny_config, outside_grid="model")
+    raw_pred = _tiny_predictor(tiny_config, outside_grid="model", standing="model")
     raw = raw_pred.predict(env, ("a", "b"), num_samples=3, horizon_steps=40)
     assert raw_pred.last_handed_over == ()
     np.testing.assert_allclose(handed.xy_m[0], cv.xy_m[0], atol=1e-5)
@@ -116,19 +116,24 @@ def test_agents_that_leave_the_grid_are_handed_over_to_const_vel(tiny_config, sc
     assert handed.valid.all()
 
 
-def test_standing_agents_are_handed_over_only_when_asked(tiny_config, scene):
+def test_standing_agents_are_handed_over_by_default(tiny_config, scene):
     from envs.prediction import const_vel_prediction
 
     env = _env(scene)  # "b" is parked inside the grid, "a" drives off it
     cv = const_vel_prediction(env, ("a", "b"), 3, 40)
-    pred = _tiny_predictor(tiny_config, standing="const-vel")
+    pred = _tiny_predictor(tiny_config)  # standing="const-vel", the default
     out = pred.predict(env, ("a", "b"), num_samples=3, horizon_steps=40)
-    assert pred.last_handed_over == ("a", "b")
+    assert pred.standing == "const-vel" and pred.last_handed_over == ("a", "b")
     np.testing.assert_allclose(out.xy_m[1], cv.xy_m[1], atol=1e-5)  # stays where it is
-    # the model's own for the parked car by default, and with the grid hand-over off
-    both = _tiny_predictor(tiny_config, standing="const-vel", outside_grid="model")
-    both.predict(env, ("a", "b"), num_samples=3, horizon_steps=40)
-    assert both.last_handed_over == ("b",)
+    np.testing.assert_allclose(out.weights[1], cv.weights[1])
+    # with the grid hand-over off, only the parked car
+    grid_off = _tiny_predictor(tiny_config, outside_grid="model")
+    grid_off.predict(env, ("a", "b"), num_samples=3, horizon_steps=40)
+    assert grid_off.last_handed_over == ("b",)
+    # the model's own for the parked car when asked
+    own = _tiny_predictor(tiny_config, standing="model")
+    own.predict(env, ("a", "b"), num_samples=3, horizon_steps=40)
+    assert own.last_handed_over == ("a",)
     # the speed test: 0.4 m/s stands, 0.6 m/s does not, one step says nothing
     t = 0.1 * np.arange(1, 41)[None, :, None]
     paths = np.concatenate([t * np.array([0.4, 0.0]), t * np.array([0.0, 0.6])])
@@ -158,7 +163,7 @@ def test_snap_touches_only_standing_agents(tiny_config, scene):
 
     env = _env(scene)  # "b" is parked inside the grid, "a" drives off it
     cv = const_vel_prediction(env, ("a", "b"), 4, 40)
-    raw_pred = _tiny_predictor(tiny_config, outside_grid="model")
+    raw_pred = _tiny_predictor(tiny_config, outside_grid="model", standing="model")
     raw = raw_pred.predict(env, ("a", "b"), num_samples=4, horizon_steps=40)
     huge = _tiny_predictor(tiny_config, outside_grid="model", standing="snap",
                            standing_drift_m=1e6)  # fmt: skip

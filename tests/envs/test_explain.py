@@ -132,4 +132,4 @@ def test_a_process_keeps_one_predictor_per_set_of_options():
 
     plain, snap = _predictor_for("drogon", cfg()), _predictor_for("drogon", cfg(standing="snap"))
     assert plain is _predictor_for("drogon", cfg())  # built once per process and options
-    assert (plain.standing, snap.standing) == ("model", "snap")  # not the one built first
+    assert (plain.standing, snap.standing) == ("const-vel", "snap")  # not the one built first
