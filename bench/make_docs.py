@@ -723,38 +723,34 @@ def closed_loop_standing() -> str:
     )
 
 
+def paired_table(name: str, arms: str | None = None, seeds_note: str = "") -> str:
+    """A ``drogon-sim compare --json`` result as its table and a caption; ``arms`` names A
+    and B (default: the arms as the comparison labels them)."""
+    from envs.compare import markdown
+
+    d = load(name)
+    seeds = ", ".join(str(s) for s in d["suite_seeds"])
+    arms = arms or f"A = `{d['a']}`, B = `{d['b']}`"
+    return (
+        f"{markdown(d)}\n\n{arms}: {d['pairs']:,} paired episodes of "
+        + ", ".join(d["scenarios"])
+        + f" (suite seeds {seeds}{seeds_note}); interval: stratified bootstrap over pairs, "
+        + f"{d['resamples']:,} draws; McNemar: exact, on the discordant pairs."
+    )
+
+
 @renderer("closed_loop_standing_pick", "closed_loop_standing_pick.json")
 def closed_loop_standing_pick() -> str:
     """``drogon-sim compare`` of DROGON's ``standing`` settings on the tuning seeds."""
-    from envs.compare import markdown
-
-    d = load("closed_loop_standing_pick.json")
-    seeds = ", ".join(str(s) for s in d["suite_seeds"])
-    return (
-        markdown(d)
-        + '\n\nA = DROGON with `standing="model"`, B = with `standing="const-vel"`: '
-        + f"{d['pairs']:,} paired episodes of "
-        + ", ".join(d["scenarios"])
-        + f" (suite seeds {seeds}, not the suite's); interval: stratified bootstrap over "
-        + f"pairs, {d['resamples']:,} draws; McNemar: exact, on the discordant pairs."
-    )
+    arms = 'A = DROGON with `standing="model"`, B = with `standing="const-vel"`'
+    return paired_table("closed_loop_standing_pick.json", arms, ", not the suite's")
 
 
 @renderer("closed_loop_paired", "closed_loop_paired.json")
 def closed_loop_paired() -> str:
     """``drogon-sim compare``: DROGON against Const-Vel episode by episode, pooled over
     the suite seeds of the comparison (B - A, 95 % bootstrap interval, p-value)."""
-    from envs.compare import markdown
-
-    d = load("closed_loop_paired.json")
-    seeds = ", ".join(str(s) for s in d["suite_seeds"])
-    return (
-        markdown(d)
-        + f"\n\nA = `{d['a']}`, B = `{d['b']}`: {d['pairs']:,} paired episodes of "
-        + ", ".join(d["scenarios"])
-        + f" (suite seeds {seeds}); interval: stratified bootstrap over pairs, "
-        + f"{d['resamples']:,} draws; McNemar: exact, on the discordant pairs."
-    )
+    return paired_table("closed_loop_paired.json")
 
 
 @renderer("closed_loop", "closed_loop_suite.json")
