@@ -653,15 +653,13 @@ def closed_loop_hold_back() -> str:
     if {k: v for k, v in model["setup"].items() if k != "predictor_kwargs"} != setup:
         raise ValueError(f"{HOLD_BACK_FILES[1]} replayed other episodes than {HOLD_BACK_FILES[0]}")
     options = model["setup"].get("predictor_kwargs", {}).get("drogon", {})
-    labelled = [(n, n, r) for n, r in res["summary"].items()]
-    labelled += [
-        (f"drogon, {', '.join(f'{k}: {v}' for k, v in options.items())}", n, r)
-        for n, r in model["summary"].items()
-        if n == "drogon"
-    ]
+    labelled = list(res["summary"].items())
+    if "drogon" in model["summary"]:
+        label = f"drogon, {', '.join(f'{k}: {v}' for k, v in options.items())}"
+        labelled.append((label, model["summary"]["drogon"]))
     kinds = None
     rows = []
-    for label, _name, r in labelled:
+    for label, r in labelled:
         kinds = list(r["held_s_per_episode_by_kind"])
         rows.append(
             [

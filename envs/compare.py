@@ -54,17 +54,34 @@ DEFAULT_METRICS = (
 )
 """Metrics compared unless others are asked for (see ``docs/closed_loop_metrics.md``)."""
 
-HIGHER_IS_BETTER = {
-    "collision": False,
-    "at_fault_collision": False,
-    "time_to_goal_s": False,
-    "red_light": False,
-    "stop_sign": False,
-    "junction_blocking": False,
-    "wrong_way": False,
-    "wrong_way_m": False,
-}
-"""Direction of the metrics where lower is better (all others: higher is better)."""
+LOWER_IS_BETTER = frozenset(
+    {
+        "collision",
+        "at_fault_collision",
+        "time_to_goal_s",
+        "red_light",
+        "stop_sign",
+        "junction_blocking",
+        "wrong_way",
+        "wrong_way_m",
+    }
+)
+"""Metrics where lower is better (all others: higher is better)."""
+
+RATES = frozenset(
+    {
+        "collision",
+        "at_fault_collision",
+        "route_completion",
+        "comfort",
+        "drivable_area_compliance",
+        "ttc_compliance",
+        "speed_limit_compliance",
+        "wrong_way",
+    }
+)
+"""Metrics that are fractions of an episode or 0/1: shown in % and differences in points
+(the others in their own units: s, m, counts per episode, scores)."""
 
 MUST_MATCH = ("env", "egos")
 """Suite settings both arms must share for their episodes to be the same episodes."""
@@ -339,10 +356,9 @@ def compare(
 def _fmt(metric: str, v: float | None, signed: bool = False) -> str:
     if v is None:
         return "-"
-    rate = metric not in ("time_to_goal_s", "score", "driving_score", "route_progress", "min_ttc_s")
-    if rate:
+    if metric in RATES:
         return f"{100 * v:+.1f} pp" if signed else f"{100 * v:.1f}%"
-    unit = " s" if metric.endswith("_s") else ""
+    unit = " s" if metric.endswith("_s") else " m" if metric.endswith("_m") else ""
     return f"{v:+.2f}{unit}" if signed else f"{v:.2f}{unit}"
 
 
@@ -357,7 +373,7 @@ def verdict(metric: str, stats: dict, alpha: float = 0.05) -> str:
     if stats.get("p") is None or stats["p"] >= alpha or not stats["diff"]:
         return "alike"
     up = stats["diff"] > 0
-    return "B better" if up == HIGHER_IS_BETTER.get(metric, True) else "B worse"
+    return "B worse" if up == (metric in LOWER_IS_BETTER) else "B better"
 
 
 def markdown(result: dict, metrics: dict | None = None) -> str:
@@ -400,17 +416,17 @@ def plot_compare(result: dict, path: str | Path) -> Path:
     for ax in axes.flat[len(metrics) :]:
         ax.axis("off")
     for ax, (m, s) in zip(axes.flat, metrics, strict=False):
-        scale = 100.0 if _fmt(m, 0.0).endswith("%") else 1.0
+        scale = 100.0 if m in RATES else 1.0
         lo, hi = (c * scale for c in s["ci"])
         d = s["diff"] * scale
-        good = (d > 0) == HIGHER_IS_BETTER.get(m, True)
+        good = (d > 0) != (m in LOWER_IS_BETTER)
         colour = "0.5" if verdict(m, s) == "alike" else ("tab:green" if good else "tab:red")
         ax.errorbar([d], [0], xerr=[[d - lo], [hi - d]], fmt="o", color=colour, capsize=4)
         ax.axvline(0.0, color="k", lw=0.8)
         span = max(abs(lo), abs(hi), 1e-9) * 1.3
         ax.set_xlim(-span, span)
         ax.set_yticks([])
-        unit = "pp" if scale == 100.0 else ("s" if m.endswith("_s") else "")
+        unit = "pp" if m in RATES else "s" if m.endswith("_s") else "m" if m.endswith("_m") else ""
         p_text = _fmt_p(s["p"])
         p_text = p_text if p_text.startswith("<") else f"= {p_text}"
         ax.set_title(f"{m}\np {p_text}, n = {s['pairs']}", fontsize=8)

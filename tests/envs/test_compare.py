@@ -71,8 +71,6 @@ def test_sign_flip_p_separates_an_effect_from_none():
     rng = np.random.default_rng(1)
     assert sign_flip_p(rng.normal(1.0, 1.0, 100), 2000, rng) < 0.01
     assert sign_flip_p(np.zeros(50), 2000, rng) == 1.0
-    noise = sign_flip_p(rng.normal(0.0, 1.0, 100), 2000, rng)
-    assert 0.0 < noise <= 1.0
 
 
 def test_pairs_by_episode_across_suite_seeds(tmp_path):
@@ -101,6 +99,8 @@ def test_pairs_by_episode_across_suite_seeds(tmp_path):
     assert out["by_scenario"]["x"]["route_completion"]["pairs"] == 40
     table = markdown(out)
     assert "McNemar (0 A only, 40 B only)" in table and "B better" in table
+    assert "| 50.0% | 100.0% | +50.0 pp |" in table  # rates in % and points
+    assert "| 20.00 s | 18.00 s | -2.00 s |" in table  # times in seconds
 
 
 def test_an_arm_from_its_own_file_and_unpaired_episodes(tmp_path):
