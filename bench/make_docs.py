@@ -833,6 +833,57 @@ def bench() -> str:
     return md_table(header, rows, "llrlrll") + caption
 
 
+ENV_TIME_CASES = {
+    "idm": "IDM + Const-Vel, 10 Hz decisions",
+    "prediction": "prediction-aware + Const-Vel, 10 Hz decisions",
+    "idm_2hz": "IDM + Const-Vel, 2 Hz decisions",
+    "runner": "SUMO + sim.runner alone, no env",
+    "runner_traci": "SUMO + sim.runner alone, traci",
+}
+
+
+@renderer("bench_env_time", "bench.json")
+def bench_env_time() -> str:
+    """Where the env bench's wall time goes: inside SUMO's own step or not (bench.json details)."""
+    from app.bench.registry import ENV_CASE_GOALS
+
+    env = load("bench.json")["details"]["env"]
+    hw = env["highway"]["sim_s_per_wall_s"]
+    rows = []
+    for key, label in ENV_TIME_CASES.items():
+        r = env.get(key)
+        if r is None or "sumo_share" not in r:
+            continue
+        per = 100.0 / r["sim_s_per_wall_s"]  # wall ms per 0.1 s simulated (one SUMO step)
+        goal = ENV_CASE_GOALS.get(key)
+        budget = f"{100.0 / (goal * hw):.2f} ({goal:g}x)" if goal else "-"
+        rows.append(
+            [
+                label,
+                num(r["sim_s_per_wall_s"]),
+                f"{per:.2f}",
+                f"{r['sumo_share'] * per:.2f} ({100 * r['sumo_share']:.0f} %)",
+                f"{(1 - r['sumo_share']) * per:.2f}",
+                budget,
+            ]
+        )
+    header = [
+        "case",
+        "sim s/s",
+        "wall ms per 0.1 s simulated",
+        "inside SUMO's step (ms)",
+        "the rest (ms)",
+        "the goal's budget (ms)",
+    ]
+    return md_table(header, rows, "lrrrrr") + (
+        f"\n\nThe same run as the env rows above (highway-env {num(hw)} sim s/s); medians over "
+        "rounds, resets included. \"Inside SUMO's step\": the wall time of SUMO's "
+        "`simulationStep` calls (`sim.runner.SumoSimulation.sumo_wall_s`; on traci the round "
+        "trip to the SUMO process); the rest is the env, the planner and the runner's own "
+        "Python. The goal's budget: the whole wall time per 0.1 s that the case's goal allows."
+    )
+
+
 @renderer("bench_inference", "bench.json")
 def bench_inference() -> str:
     """DROGON latency by agent count, Stage 1 shared vs the per-agent loop (bench.json details)."""

@@ -19,6 +19,7 @@ import itertools
 import logging
 import os
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -116,6 +117,9 @@ class SumoSimulation:
         extra_args: further SUMO command-line options.
         begin_s: simulation begin time.
         backend: one of :data:`BACKENDS`; :attr:`backend_used` says which one runs.
+        sumo_wall_s: wall time spent inside SUMO's own step (``simulationStep``, of
+            :meth:`step` and :meth:`fast_forward`) since the start, seconds; the rest
+            of a caller's time is its own (the throughput bench splits a step by it).
     """
 
     sumocfg: Path
@@ -127,6 +131,7 @@ class SumoSimulation:
     backend: str = "libsumo"
     backend_used: str = field(default="", init=False)
     label: str = field(default="", init=False)
+    sumo_wall_s: float = field(default=0.0, init=False)
     _api: object = field(default=None, init=False, repr=False)
     _tc: object = field(default=None, init=False, repr=False)
     _static: dict[str, AgentStatic] = field(default_factory=dict, init=False, repr=False)
@@ -268,10 +273,13 @@ class SumoSimulation:
     def step(self) -> FrameState:
         """Advance one step and return the state of every agent present."""
         api, tc = self.api, self._tc
+        t0 = time.perf_counter()
         try:
             api.simulationStep()
         except Exception as exc:
             raise SumoError(f"SUMO step failed at t={self.time_s:.1f} s: {exc}") from exc
+        finally:
+            self.sumo_wall_s += time.perf_counter() - t0
         sim = api.simulation.getSubscriptionResults()
         departed: list[AgentStatic] = [
             self._register(v, False) for v in sim.get(tc.VAR_DEPARTED_VEHICLES_IDS, ())
@@ -390,10 +398,13 @@ class SumoSimulation:
         if until_s <= self.time_s + 1e-9:
             return
         self._rows_key = None
+        t0 = time.perf_counter()
         try:
             api.simulationStep(float(until_s))
         except Exception as exc:
             raise SumoError(f"SUMO fast-forward to t={until_s:.1f} s failed: {exc}") from exc
+        finally:
+            self.sumo_wall_s += time.perf_counter() - t0
         present = set(api.vehicle.getIDList())
         for vid in list(self._static):
             if not self._static[vid].is_person and vid not in present:

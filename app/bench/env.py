@@ -48,13 +48,39 @@ from collections.abc import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 
 
-def _rates(sim_s: float, steps: int, wall_s: float, cpu_s: float, episodes: int) -> dict:
-    return {
+def _rates(
+    sim_s: float, steps: int, wall_s: float, cpu_s: float, episodes: int, sumo_s: float | None = None
+) -> dict:
+    out = {
         "sim_s_per_wall_s": sim_s / wall_s,
         "sim_s_per_cpu_s": sim_s / cpu_s,
         "steps_per_s": steps / wall_s,
         "episodes": episodes,
     }
+    if sumo_s is not None:  # the share of the wall time spent inside SUMO's own step
+        out["sumo_share"] = sumo_s / wall_s
+    return out
+
+
+class _SumoClock:
+    """Wall time inside SUMO's step (:attr:`sim.runner.SumoSimulation.sumo_wall_s`) of an
+    env's simulations, read at episode ends; a simulation the env starts anew (after a
+    SUMO failure) is counted from its start."""
+
+    def __init__(self, env) -> None:
+        self._env = env.unwrapped
+        self._sim = None
+        self._seen = 0.0
+        self.total_s = 0.0
+
+    def read(self) -> None:
+        sim = self._env.sim
+        if sim is None:
+            return
+        if sim is not self._sim:
+            self._sim, self._seen = sim, 0.0
+        self.total_s += sim.sumo_wall_s - self._seen
+        self._seen = sim.sumo_wall_s
 
 
 def run_sumo(
@@ -97,10 +123,12 @@ def run_sumo(
     sim_s = 0.0
     steps = 0
     episodes = 0
+    clock = _SumoClock(env)
     try:
         t0, c0 = time.perf_counter(), time.process_time()
         while time.perf_counter() - t0 < seconds:
             # Seeded once, as in RL training: later resets keep the SUMO traffic running.
+            clock.read()  # SUMO's time so far (a new simulation counts from its start)
             obs, _ = env.reset(seed=seed if episodes == 0 else None)
             pl.reset()
             while True:
@@ -113,9 +141,10 @@ def run_sumo(
                     break
             sim_s += info["time_s"]
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        clock.read()
     finally:
         env.close()
-    return _rates(sim_s, steps, wall, cpu, episodes)
+    return _rates(sim_s, steps, wall, cpu, episodes, clock.total_s)
 
 
 def run_runner(scenario: str, seconds: float, seed: int, backend: str = "libsumo") -> dict:
@@ -125,19 +154,21 @@ def run_runner(scenario: str, seconds: float, seed: int, backend: str = "libsumo
 
     files = resolve_scenario(scenario)
     steps = 0
-    wall = cpu = 0.0
+    wall = cpu = sumo = 0.0
     while wall < seconds:  # 300 simulated seconds per run, inside the scenario's demand
         with SumoSimulation(
             files.sumocfg, seed=seed + steps, extra_args=("--end", "1e7"), backend=backend
         ) as sim:
             sim.fast_forward(30.0)
+            s0 = sim.sumo_wall_s
             t0, c0 = time.perf_counter(), time.process_time()
             for _ in range(3000):
                 sim.step()
             wall += time.perf_counter() - t0
             cpu += time.process_time() - c0
+            sumo += sim.sumo_wall_s - s0
             steps += 3000
-    return _rates(0.1 * steps, steps, wall, cpu, 0)
+    return _rates(0.1 * steps, steps, wall, cpu, 0, sumo)
 
 
 def run_highway(seconds: float, seed: int) -> dict:
@@ -268,8 +299,9 @@ def measure_cases(
     """Run every case ``repeats`` times, interleaved, and take medians.
 
     Returns:
-        name -> ``sim_s_per_wall_s``, ``sim_s_per_cpu_s``, ``steps_per_s`` (medians),
-        ``episodes`` (summed), ``vs_highway_wall`` / ``vs_highway_cpu`` (ratios of the
+        name -> ``sim_s_per_wall_s``, ``sim_s_per_cpu_s``, ``steps_per_s`` and, for
+        the SUMO cases, ``sumo_share`` (the wall time's share inside SUMO's own step)
+        (medians), ``episodes`` (summed), ``vs_highway_wall`` / ``vs_highway_cpu`` (ratios of the
         medians to the ``baseline`` case's; absent without a baseline) and ``runs``.
     """
     runs: dict[str, list[dict]] = {k: [] for k in cases}
@@ -285,6 +317,8 @@ def measure_cases(
             "episodes": sum(r["episodes"] for r in rs),
             "runs": rs,
         }
+        if all("sumo_share" in r for r in rs):
+            out[name]["sumo_share"] = statistics.median(r["sumo_share"] for r in rs)
     if baseline is not None and baseline in out:
         hw, hw_cpu = out[baseline]["sim_s_per_wall_s"], out[baseline]["sim_s_per_cpu_s"]
         for r in out.values():

@@ -39,6 +39,8 @@ INFERENCE_GOAL_MS = 50.0
 INFERENCE_GOAL_SPEEDUP = 5.0
 ENV_GOAL_VS_HIGHWAY = 10.0
 ENV_PREDICTION_GOAL_VS_HIGHWAY = 6.0
+ENV_CASE_GOALS = {"idm": ENV_GOAL_VS_HIGHWAY, "prediction": ENV_PREDICTION_GOAL_VS_HIGHWAY}
+"""The env bench's cases held to a goal (x highway-env's simulated seconds per wall second)."""
 DROGON_GOAL_REALTIME = 1.0
 HID_FRAMES = 59_400
 ETHUCY_CONST_VEL_M = (0.52, 1.14)
@@ -255,7 +257,11 @@ def _env_row(measures: str, r: dict, hw: dict, goal: float | None) -> BenchRow:
         goal=f">= {goal:.0f}x highway-env" if goal else "reference (no goal)",
         goals=(Goal("ratio", ">=", goal),) if goal else (),
         runs=tuple(x["sim_s_per_wall_s"] for x in r["runs"]),
-        extra={"sim_s_per_cpu_s": r["sim_s_per_cpu_s"], "episodes": float(r["episodes"])},
+        extra={
+            "sim_s_per_cpu_s": r["sim_s_per_cpu_s"],
+            "episodes": float(r["episodes"]),
+            **({"sumo_share": r["sumo_share"]} if "sumo_share" in r else {}),
+        },
     )
 
 
@@ -291,9 +297,8 @@ def bench_env(sz: BenchSizes) -> BenchResult:
         "vector1": "env sim s per wall s, IDM + Const-Vel, gymnasium AsyncVectorEnv, 1 worker",
         "vector2": "env sim s per wall s, IDM + Const-Vel, gymnasium AsyncVectorEnv, 2 workers",
     }
-    goal = {"idm": ENV_GOAL_VS_HIGHWAY, "prediction": ENV_PREDICTION_GOAL_VS_HIGHWAY}
     rows = [
-        _env_row(f"{text[k]}, {sc}, 1 thread", res[k], hw, goal=goal.get(k))
+        _env_row(f"{text[k]}, {sc}, 1 thread", res[k], hw, goal=ENV_CASE_GOALS.get(k))
         for k in text
         if k in res
     ]

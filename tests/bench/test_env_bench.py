@@ -1,0 +1,47 @@
+"""The env throughput bench's split of the wall time into SUMO's own step and the rest."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from app.bench.env import _rates, run_runner, run_sumo
+from scenarios.build import build
+from scenarios.presets import get_preset
+from sim.runner import SumoSimulation
+
+pytestmark = pytest.mark.sumo
+
+
+@pytest.fixture(scope="module")
+def urban(tmp_path_factory):
+    return build(get_preset("urban-4way-signal"), tmp_path_factory.mktemp("scen") / "urban")
+
+
+def test_sumo_wall_time_counts_steps_and_fast_forwards(urban):
+    with SumoSimulation(urban.sumocfg, seed=0) as sim:
+        assert sim.sumo_wall_s == 0.0
+        t0 = time.perf_counter()
+        sim.fast_forward(5.0)
+        after_ff = sim.sumo_wall_s
+        for _ in range(20):
+            sim.step()
+        wall = time.perf_counter() - t0
+    assert 0.0 < after_ff < sim.sumo_wall_s <= wall
+
+
+def test_rates_share_only_when_sumo_was_timed():
+    assert "sumo_share" not in _rates(10.0, 100, 2.0, 2.0, 1)
+    assert _rates(10.0, 100, 2.0, 2.0, 1, sumo_s=0.5)["sumo_share"] == pytest.approx(0.25)
+
+
+@pytest.mark.parametrize("case", ["env", "runner"])
+def test_bench_cases_report_a_share_of_their_wall_time(case):
+    r = (
+        run_sumo("urban-4way-signal", "idm", "const-vel", 2.0, 0.5, 0)
+        if case == "env"
+        else run_runner("urban-4way-signal", 0.1, 0)
+    )
+    assert 0.0 < r["sumo_share"] < 1.0
+    assert r["sim_s_per_wall_s"] > 0.0
