@@ -335,10 +335,12 @@ class PerStepMLP(nn.Sequential):
         first, _, last = self
         t, hid = self.steps, self.hidden
         w1 = first.weight.view(t, hid, 2).transpose(1, 2)  # (T, 2, hidden)
-        h = torch.baddbmm(first.bias.view(t, 1, hid), pts, w1)  # (T, N, hidden)
+        # bmm then the bias added in place: the same values as baddbmm(bias, ...), without
+        # baddbmm's slow broadcast copy of the bias into its output
+        h = torch.bmm(pts, w1).add_(first.bias.view(t, 1, hid))  # (T, N, hidden)
         h = F.relu(h) if torch.is_grad_enabled() else h.relu_()
         w2 = last.weight.view(t, self.out, hid).transpose(1, 2)  # (T, hidden, out)
-        return torch.baddbmm(last.bias.view(t, 1, self.out), h, w2)  # (T, N, out)
+        return torch.bmm(h, w2).add_(last.bias.view(t, 1, self.out))  # (T, N, out)
 
 
 class HeatmapDecoder(nn.Module):
@@ -642,7 +644,8 @@ class HeatmapDecoder(nn.Module):
             logits.sub_(dy2[:, :, :, None, :, None]).sub_(dx2[:, :, None, :, None, :])
         if offsets_at is None:
             return subcell_argmax_phase(logits, res), None
-        best = logits.reshape(m, t, 4 * h * h).argmax(dim=-1)  # (M, T) index into (i, j, a, b)
+        # (M, T) index into (i, j, a, b); max(...).indices = argmax (the first maximum), faster on CPU
+        best = logits.reshape(m, t, 4 * h * h).max(dim=-1).indices
         raw = offsets_at(best) + self.offset_bias[None]  # (M, T, 2)
         ph_idx, rem = best // (h * h), best % (h * h)
         row = (2 * (rem // h) + ph_idx // 2).to(u.dtype)  # (M, T)
