@@ -280,3 +280,28 @@ def test_paper_config_runs(scenes):
     assert bool(torch.isfinite(terms["total"]))
     pred = model.predict(batch, k=2, mode="best")
     assert pred["trajectories_m"].shape == (a, 2, 40, 2)
+
+
+@pytest.mark.parametrize("grad", [False, True])
+def test_per_step_mlp_equals_its_grouped_convolutions(grad):
+    """PerStepMLP's batched matmuls compute what its stored layers (grouped 1x1
+    convolutions, ReLU) define, and give the layers the same gradients."""
+    from drogon.model import PerStepMLP
+
+    torch.manual_seed(0)
+    t, n = 4, 37
+    mlp = PerStepMLP(t, 8, 3)
+    for p in mlp.parameters():  # biases far from zero, so a lost or doubled bias shows
+        torch.nn.init.normal_(p, std=0.5)
+    pts = torch.randn(t, n, 2)
+    conv_in = pts.permute(0, 2, 1).reshape(1, 2 * t, n, 1)  # channels 2t + d
+    with torch.set_grad_enabled(grad):
+        ref = torch.nn.Sequential.forward(mlp, conv_in)  # (1, 3T, N, 1)
+        ref = ref.reshape(t, 3, n).permute(0, 2, 1)  # (T, N, 3)
+        got = mlp(pts)
+    torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-5)
+    if grad:
+        g_ref = torch.autograd.grad(ref.square().sum(), list(mlp.parameters()))
+        g_got = torch.autograd.grad(got.square().sum(), list(mlp.parameters()))
+        for a, b in zip(g_got, g_ref, strict=True):
+            torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
