@@ -13,7 +13,7 @@ a pedestrian or cyclist, a standing agent, one driving the ego's direction, cros
 oncoming). The JSON holds each episode's held-back seconds by kind and its outcome, and
 per predictor the totals, also over the episodes where that predictor times out and
 another arrives. ``--predictor-config`` sets predictor options as ``closed-loop`` does
-(recorded in the JSON's setup). Resumable: a run started again skips the episodes already in the JSON
+(recorded in the JSON's setup, with every predictor's resolved settings). Resumable: a run started again skips the episodes already in the JSON
 (same settings); the JSON is written after every episode.
 """
 
@@ -160,8 +160,13 @@ def main(argv: list[str] | None = None) -> int:
     unknown = sorted(set(options) - set(predictors))
     if unknown:
         ap.error(f"--predictor-config names {unknown}, which --predictors does not run")
-    if options:  # recorded only when given: runs at the defaults keep their setup
+    if options:  # recorded only when given
         setup["predictor_kwargs"] = options
+    from envs.predictors import predictor_settings
+
+    # every setting each predictor replays with, defaults resolved: a run resumed after a
+    # default changed is refused rather than mixed with episodes of the old setting
+    setup["predictor_settings"] = {p: predictor_settings(p, **options.get(p, {})) for p in predictors}
     doc = {"setup": setup, "episodes": {p: {} for p in predictors}}
     if args.json.exists():
         old = json.loads(args.json.read_text())

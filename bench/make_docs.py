@@ -214,6 +214,13 @@ def suite_table(rows: list[dict], by_scenario: bool = False) -> str:
 # ----------------------------------------------------------------------------- the tables
 
 
+STANDING_WORDS = {
+    "const-vel": "handed over to Const-Vel",
+    "model": "as the model predicts them",
+    "snap": "with their drifting samples stilled",
+}
+
+
 @renderer("headline", HELDOUT_FILE, "closed_loop_suite.json")
 def headline() -> str:
     """Open loop (the held-out test set) beside closed loop (the reference planners), per predictor."""
@@ -252,6 +259,12 @@ def headline() -> str:
         f"{c['replan_hz']:g} Hz with all K = {c['num_samples']} weighted samples; driving score "
         "in the CARLA Leaderboard's form."
     )
+    d = c.get("predictor_settings", {}).get("drogon")
+    if d:  # open loop samples with the paper's prior; the loop with the adapter's settings
+        caption += (
+            f" DROGON in the loop: latent scale {d['latent_scale']:g} (open loop: 1, the "
+            f"paper's), standing agents {STANDING_WORDS.get(d['standing'], d['standing'])}."
+        )
     return md_table(header, body, "lrrrrrr") + caption
 
 
@@ -650,7 +663,10 @@ def closed_loop_hold_back() -> str:
     adapter's default, then with ``standing="model"`` (each against Const-Vel)."""
     res, model = (load(f) for f in HOLD_BACK_FILES)
     setup = res["setup"]
-    if {k: v for k, v in model["setup"].items() if k != "predictor_kwargs"} != setup:
+    own = ("predictor_kwargs", "predictor_settings")  # the two replays' predictor options
+    if {k: v for k, v in model["setup"].items() if k not in own} != {
+        k: v for k, v in setup.items() if k not in own
+    }:
         raise ValueError(f"{HOLD_BACK_FILES[1]} replayed other episodes than {HOLD_BACK_FILES[0]}")
     options = model["setup"].get("predictor_kwargs", {}).get("drogon", {})
     labelled = list(res["summary"].items())
@@ -691,15 +707,21 @@ def closed_loop_hold_back() -> str:
     )
 
 
-STANDING_RUNS = ("closed_loop_drogon_model.json", "closed_loop_drogon_snap.json")
-"""DROGON's suite row with ``standing="model"`` and ``"snap"`` (the suite has the default)."""
+STANDING_RUNS = (
+    "closed_loop_drogon_latent1.json",
+    "closed_loop_drogon_model.json",
+    "closed_loop_drogon_snap.json",
+)
+"""DROGON's suite row at latent scale 1 with ``standing="const-vel"``, ``"model"`` and
+``"snap"`` (the suite has the default: ``const-vel`` at the loop's latent scale)."""
 
 
 @renderer("closed_loop_standing", "closed_loop_suite.json", *STANDING_RUNS)
 def closed_loop_standing() -> str:
-    """DROGON's standing agents handed over to Const-Vel (the default, the suite's row), as
-    the model predicts them, and with their drifting samples stilled, beside Const-Vel;
-    the same episodes and settings."""
+    """DROGON's standing agents handed over to Const-Vel (the default), as the model
+    predicts them, and with their drifting samples stilled, at latent scale 1 (the setting
+    they were compared at), beside the default (the suite's row) and Const-Vel; the same
+    episodes and settings."""
     suite = load("closed_loop_suite.json")
     keys = ("episodes", "seed", "replan_hz", "num_samples", "horizon_steps", "env", "scenarios")
     for f in STANDING_RUNS:
@@ -709,12 +731,17 @@ def closed_loop_standing() -> str:
         if not same or ps != other["config"]["planner_settings"]["prediction"]:
             raise ValueError(f"{f} ran other episodes or settings than the suite")
     pick = {r["predictor"]: r for r in suite["table"] if r["planner"] == "prediction"}
-    model, snap = (load(f)["table"][0] for f in STANDING_RUNS)
+    latent1, model, snap = (load(f)["table"][0] for f in STANDING_RUNS)
+    scale = load("closed_loop_suite.json")["config"]["predictor_settings"]["drogon"]
     rows = [
         ("Const-Vel", pick["const-vel"]),
-        ("DROGON, standing agents handed over to Const-Vel (`const-vel`, default)", pick["drogon"]),
-        ("DROGON, standing agents as the model predicts them (`model`)", model),
-        ("DROGON, standing agents' drifting samples stilled (`snap`)", snap),
+        (
+            f"DROGON, the default: `const-vel`, latent scale {scale['latent_scale']:g}",
+            pick["drogon"],
+        ),
+        ("DROGON, latent scale 1: standing agents handed over to Const-Vel (`const-vel`)", latent1),
+        ("DROGON, latent scale 1: standing agents as the model predicts them (`model`)", model),
+        ("DROGON, latent scale 1: standing agents' drifting samples stilled (`snap`)", snap),
     ]
     return md_table(
         ["prediction", *SWEEP_COLUMNS], [[n, *sweep_cells(r)] for n, r in rows], "l" + "r" * 7
@@ -742,6 +769,13 @@ def closed_loop_standing_pick() -> str:
     """``drogon-sim compare`` of DROGON's ``standing`` settings on the tuning seeds."""
     arms = 'A = DROGON with `standing="model"`, B = with `standing="const-vel"`'
     return paired_table("closed_loop_standing_pick.json", arms, ", not the suite's")
+
+
+@renderer("closed_loop_latent_pick", "closed_loop_latent_pick.json")
+def closed_loop_latent_pick() -> str:
+    """``drogon-sim compare`` of DROGON's latent scale in the loop on the tuning seeds."""
+    arms = "A = DROGON with `latent_scale=1` (the prior), B = with `latent_scale=0.5`"
+    return paired_table("closed_loop_latent_pick.json", arms, ", not the suite's")
 
 
 @renderer("closed_loop_paired", "closed_loop_paired.json")

@@ -29,6 +29,14 @@ stay where they are); the choice was made on suite seeds other than the evaluati
 standing agent (those whose end point is at least ``standing_drift_m`` away) and sets the
 others to standing where it is, their weights unchanged; ``standing="model"`` keeps the
 model's samples as they are.
+**Sampling spread.** In the loop the adapter draws DROGON's latent from ``N(0, s^2 I)``
+with ``s = latent_scale`` = :data:`LOOP_LATENT_SCALE` (0.5) rather than the prior
+``N(0, I)`` (s = 1, the paper's and ``drogon-sim evaluate``'s default): the samples of
+one intention keep to its mean path more closely (the "truncation trick" of generative
+models, traded here for coverage the planner does not need), while the intentions
+and their weights are the model's. A planner that brakes for every weighted sample
+gives up less to samples spread across the lanes. The choice was made on suite seeds
+other than the evaluation suite's, as the standing hand-over (``docs/results.md``).
 ``last_handed_over`` holds the agents handed over at the last prediction, and
 ``last_model_prediction`` the model's own output for every agent (before the hand-over).
 
@@ -60,6 +68,9 @@ less than ``standing_drift_m`` set to standing (``snap``); or Const-Vel's (it st
 it is)."""
 
 STANDING_MPS = 0.5
+
+LOOP_LATENT_SCALE = 0.5
+"""The adapter's default latent scale (see the module docstring; 1 = the paper's prior)."""
 """Below this speed (m/s, of its constant-velocity future) an agent counts as standing."""
 
 
@@ -137,7 +148,8 @@ class DrogonEnvPredictor:
         standing_drift_m: ``snap``: a standing agent's sample whose end point is at
             least this far from where the agent stands is a start and is kept.
         goal_temperature, latent_scale: DROGON's sampling settings
-            (:class:`drogon.predictor.DrogonPredictor`; 1 = the paper's).
+            (:class:`drogon.predictor.DrogonPredictor`; 1 = the paper's); the
+            latent scale defaults to :data:`LOOP_LATENT_SCALE` (see the module docstring).
 
     Raises:
         ValueError: an unknown ``bev``, ``outside_grid`` or ``standing`` (the message
@@ -161,7 +173,7 @@ class DrogonEnvPredictor:
         standing: str = "const-vel",
         standing_drift_m: float = 2.0,
         goal_temperature: float = 1.0,
-        latent_scale: float = 1.0,
+        latent_scale: float = LOOP_LATENT_SCALE,
     ) -> None:
         from drogon.predictor import DrogonPredictor
 

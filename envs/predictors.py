@@ -14,6 +14,7 @@ default the shipped ``checkpoints/drogon-small``).
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
@@ -119,6 +120,48 @@ ENV_PREDICTORS: dict[str, Callable[..., EnvPredictor]] = {
     "drogon": _make_drogon,
 }
 """name -> builder(**kwargs); add your own with :func:`register_predictor`."""
+
+
+def _predictor_class(name: str) -> type | None:
+    """The class a built-in predictor's builder makes (imported on demand), or None."""
+    if name == "const-vel":
+        return ConstVelEnvPredictor
+    if name == "oracle":
+        from envs.oracle import OraclePredictor
+
+        return OraclePredictor
+    if name == "drogon":
+        from envs.drogon_adapter import DrogonEnvPredictor
+
+        return DrogonEnvPredictor
+    return None
+
+
+def predictor_settings(name: str, **kwargs: object) -> dict:
+    """Every keyword setting predictor ``name`` is built with: its class's defaults with
+    ``kwargs`` on top, as plain JSON values (paths as strings), without building it (no
+    checkpoint is read). DROGON's includes the checkpoint path it loads. A registered
+    predictor whose class is not known here gives its ``kwargs`` as they are.
+    """
+    cls = _predictor_class(name)
+    out: dict[str, object] = {}
+    if cls is not None:
+        for k, p in inspect.signature(cls.__init__).parameters.items():
+            if k != "self" and p.default is not inspect.Parameter.empty:
+                out[k] = p.default
+        out.pop("model", None)  # an in-memory model is not a setting
+    out.update(kwargs)
+    if name == "drogon":
+        path = Path(out.get("checkpoint") or DEFAULT_CHECKPOINT)
+        root = Path(__file__).resolve().parents[1]
+        if path.is_absolute() and path.is_relative_to(root):  # the repository's, not a machine's
+            path = path.relative_to(root)
+        out["checkpoint"] = path
+    return {
+        k: str(v) if isinstance(v, Path) else v
+        for k, v in out.items()
+        if v is None or isinstance(v, str | int | float | bool | Path)
+    }
 
 
 def register_predictor(name: str, builder: Callable[..., EnvPredictor]) -> None:

@@ -474,7 +474,11 @@ def run_suite(
                 _got(row)
     rows.sort(key=_row_order)
     return {
-        "config": {**dataclasses.asdict(cfg), "planner_settings": planner_settings(cfg)},
+        "config": {
+            **dataclasses.asdict(cfg),
+            "planner_settings": planner_settings(cfg),
+            "predictor_settings": predictor_settings(cfg),
+        },
         "rows": rows,
         "table": summarize(rows),
         "by_scenario": summarize(rows, by_scenario=True),
@@ -555,6 +559,14 @@ MERGE_MUST_MATCH = (
 """Suite settings two results must share to be merged (:func:`merge_results`)."""
 
 
+def predictor_settings(cfg: SuiteConfig) -> dict:
+    """Per predictor of ``cfg``, every setting it is built with (defaults resolved;
+    :func:`envs.predictors.predictor_settings`)."""
+    from envs.predictors import predictor_settings as settings
+
+    return {n: settings(n, **cfg.predictor_kwargs.get(n, {})) for n in cfg.predictors}
+
+
 def planner_settings(cfg: SuiteConfig) -> dict:
     """Per planner of ``cfg``, every setting it drives with (defaults resolved)."""
     from envs.planners import PLANNERS
@@ -599,6 +611,11 @@ def merge_results(old: dict, new: dict) -> dict:
     config = {**a, "planners": union("planners"), "predictors": union("predictors")}
     if sa is not None and sb is not None:
         config["planner_settings"] = {**sa, **sb}
+    if "predictor_settings" in a or "predictor_settings" in b:  # the merged pairs' are new's
+        config["predictor_settings"] = {
+            **a.get("predictor_settings", {}),
+            **b.get("predictor_settings", {}),
+        }
     merged = [*old.get("merged", []), {"pairs": sorted(map(list, pairs)), "config": b}]
     return {
         "config": config,

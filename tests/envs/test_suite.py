@@ -131,6 +131,31 @@ def test_suite_results_record_the_resolved_planner_settings():
     assert got["idm"]["headway_s"] == got["prediction"]["idm"]["headway_s"]
 
 
+def test_suite_results_record_the_resolved_predictor_settings():
+    from envs.drogon_adapter import LOOP_LATENT_SCALE
+    from envs.suite import SuiteConfig, merge_results, predictor_settings
+
+    cfg = SuiteConfig(
+        planners=("prediction",),
+        predictors=("const-vel", "drogon", "none"),
+        scenarios=("x",),
+        predictor_kwargs={"drogon": {"standing": "snap"}},
+    )
+    got = predictor_settings(cfg)
+    assert got["const-vel"] == {"history_frames": 5} and got["none"] == {}
+    d = got["drogon"]  # the adapter's defaults, the suite's options on top, no model read
+    assert d["standing"] == "snap" and d["latent_scale"] == LOOP_LATENT_SCALE
+    assert d["checkpoint"] == "checkpoints/drogon-small"  # relative to the repository
+    json.dumps(got)  # plain JSON values
+    # merged pairs bring their settings; the others keep theirs
+    old = _result([("prediction", "const-vel"), ("prediction", "drogon")])
+    new = _result([("prediction", "drogon")], predictor_settings={"drogon": {"latent_scale": 0.5}})
+    assert merge_results(old, new)["config"]["predictor_settings"] == {"drogon": {"latent_scale": 0.5}}
+    old["config"]["predictor_settings"] = {"const-vel": {"history_frames": 5}, "drogon": d}
+    merged = merge_results(old, new)["config"]["predictor_settings"]
+    assert merged == {"const-vel": {"history_frames": 5}, "drogon": {"latent_scale": 0.5}}
+
+
 def test_update_refuses_a_mismatch_and_leaves_the_file(tmp_path, monkeypatch):
     import envs.suite as suite
 
