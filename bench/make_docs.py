@@ -918,6 +918,22 @@ def bench_env_time() -> str:
     )
 
 
+@renderer("sumo_step_split", "sumo_step_split.json")
+def sumo_step_split() -> str:
+    """``bench/sumo_step_split.py``: SUMO's own step after a full env step and after the
+    simulation step alone, interleaved within the same episodes."""
+    d = load("sumo_step_split.json")
+    rows = [
+        [f"after a {k}", f"{r['steps']:,}", f"{r['median']:.3f}", f"{r['mean']:.3f}"]
+        for k, r in d["sumo_step_ms"].items()
+    ]
+    su = d["setup"]
+    return md_table(["SUMO's step", "steps", "median (ms)", "mean (ms)"], rows, "lrrr") + (
+        f"\n\n{su['scenario']}, {su['episodes']} episodes (seed {su['seed']}), blocks of "
+        f"{su['block']} steps of each kind in turn, the first of each block left out."
+    )
+
+
 @renderer("bench_inference", "bench.json")
 def bench_inference() -> str:
     """DROGON latency by agent count, Stage 1 shared vs the per-agent loop (bench.json details)."""

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
+import json
 import time
+from pathlib import Path
 
 import pytest
 
@@ -12,6 +15,8 @@ from scenarios.presets import get_preset
 from sim.runner import SumoSimulation
 
 pytestmark = pytest.mark.sumo
+
+BENCH = Path(__file__).resolve().parents[2] / "bench"
 
 
 @pytest.fixture(scope="module")
@@ -45,3 +50,18 @@ def test_bench_cases_report_a_share_of_their_wall_time(case):
     )
     assert 0.0 < r["sumo_share"] < 1.0
     assert r["sim_s_per_wall_s"] > 0.0
+
+
+def test_sumo_step_split_times_both_kinds_of_step(tmp_path):
+    import libsumo
+
+    spec = importlib.util.spec_from_file_location("sumo_step_split", BENCH / "sumo_step_split.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    step = libsumo.simulationStep
+    out = tmp_path / "split.json"
+    assert mod.main(["--episodes", "2", "--json", str(out)]) == 0
+    assert libsumo.simulationStep is step  # the timer is taken off again
+    d = json.loads(out.read_text())["sumo_step_ms"]
+    assert set(d) == {"full env step", "simulation step alone"}
+    assert all(r["steps"] > 0 and r["median"] > 0.0 for r in d.values())
