@@ -119,6 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     scenarios = tuple(s.strip() for s in args.scenarios.split(",") if s.strip())
 
     from envs.planners import PredictionAwarePlanner
+    from envs.predictors import predictor_settings
     from envs.suite import SuiteConfig, run_suite
     from scenarios.atomic import atomic_write_text
 
@@ -148,6 +149,9 @@ def main(argv: list[str] | None = None) -> int:
         "predictors": list(predictors),
         "grid": grid,
         "fixed": fixed,
+        # every predictor's settings, defaults resolved: a sweep resumed after a default
+        # changed is refused rather than mixed with points of the old setting
+        "predictor_settings": {p: predictor_settings(p) for p in predictors},
     }
     out: dict = {"setup": setup, "points": []}
     if args.json.exists():
