@@ -13,8 +13,9 @@ a pedestrian or cyclist, a standing agent, one driving the ego's direction, cros
 oncoming). The JSON holds each episode's held-back seconds by kind and its outcome, and
 per predictor the totals, also over the episodes where that predictor times out and
 another arrives. ``--predictor-config`` sets predictor options as ``closed-loop`` does
-(recorded in the JSON's setup, with every predictor's resolved settings). Resumable: a run started again skips the episodes already in the JSON
-(same settings); the JSON is written after every episode.
+(recorded in the JSON's setup, with every predictor's resolved settings). Resumable: a
+run started again skips the episodes already in the JSON (same settings); the JSON is
+written after every episode.
 """
 
 from __future__ import annotations
@@ -166,7 +167,9 @@ def main(argv: list[str] | None = None) -> int:
 
     # every setting each predictor replays with, defaults resolved: a run resumed after a
     # default changed is refused rather than mixed with episodes of the old setting
-    setup["predictor_settings"] = {p: predictor_settings(p, **options.get(p, {})) for p in predictors}
+    setup["predictor_settings"] = {
+        p: predictor_settings(p, **options.get(p, {})) for p in predictors
+    }
     doc = {"setup": setup, "episodes": {p: {} for p in predictors}}
     if args.json.exists():
         old = json.loads(args.json.read_text())

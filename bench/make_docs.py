@@ -724,19 +724,20 @@ def closed_loop_standing() -> str:
     episodes and settings."""
     suite = load("closed_loop_suite.json")
     keys = ("episodes", "seed", "replan_hz", "num_samples", "horizon_steps", "env", "scenarios")
+    ps = suite["config"]["planner_settings"]["prediction"]
     for f in STANDING_RUNS:
         other = load(f)
         same = all(suite["config"][k] == other["config"][k] for k in keys)
-        ps = suite["config"]["planner_settings"]["prediction"]
         if not same or ps != other["config"]["planner_settings"]["prediction"]:
             raise ValueError(f"{f} ran other episodes or settings than the suite")
     pick = {r["predictor"]: r for r in suite["table"] if r["planner"] == "prediction"}
     latent1, model, snap = (load(f)["table"][0] for f in STANDING_RUNS)
-    scale = load("closed_loop_suite.json")["config"]["predictor_settings"]["drogon"]
+    d = suite["config"]["predictor_settings"]["drogon"]  # what the suite's row drove with
     rows = [
         ("Const-Vel", pick["const-vel"]),
         (
-            f"DROGON, the default: `const-vel`, latent scale {scale['latent_scale']:g}",
+            f"DROGON, the default: standing agents {STANDING_WORDS[d['standing']]}, latent "
+            f"scale {d['latent_scale']:g}",
             pick["drogon"],
         ),
         ("DROGON, latent scale 1: standing agents handed over to Const-Vel (`const-vel`)", latent1),

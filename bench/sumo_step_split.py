@@ -8,7 +8,8 @@ steps within each episode, between its full step (the simulation step, then the
 observation, the prediction wrapper and the planner's decision) and the simulation step
 alone (``_sim_step`` with the ego holding its speed: the traffic frame, the ego update,
 collisions and the episode log, nothing else). SUMO's ``simulationStep`` is timed either
-way; the first step of each block, which follows the other kind, is left out. The ego is
+way (``SumoSimulation.sumo_wall_s``, as the throughput bench reads it); the first step of
+each block, which follows the other kind, is left out. The ego is
 in the network in both, with the same traffic, so a difference is what the Python run
 between two SUMO steps costs SUMO's own step (for example by evicting its data from the
 CPU caches). One process, one thread; medians and means in ms.
@@ -21,7 +22,6 @@ import json
 import os
 import statistics
 import sys
-import time
 from pathlib import Path
 
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
@@ -35,25 +35,15 @@ BLOCK = 10
 
 
 def measure(scenario: str, episodes: int, seed: int, max_steps: int = 200) -> dict:
-    """SUMO step times (s) after each kind of step, over ``episodes`` episodes."""
+    """SUMO step times (s) after each kind of step, over ``episodes`` episodes: the growth
+    of :attr:`sim.runner.SumoSimulation.sumo_wall_s` over each one-SUMO-step env step."""
     import gymnasium as gym
-    import libsumo
 
     import envs  # noqa: F401
     from envs.actions import EgoCommand
     from envs.planners import make_planner
     from envs.wrappers import PredictionObservation
 
-    last = [0.0]
-    step = libsumo.simulationStep
-
-    def timed(*args):
-        t0 = time.perf_counter()
-        out = step(*args)
-        last[0] = time.perf_counter() - t0
-        return out
-
-    libsumo.simulationStep = timed  # the runner calls it through the module
     times: dict[str, list[float]] = {"full env step": [], "simulation step alone": []}
     env = PredictionObservation(
         gym.make("drogon_sim/Intersection-v0", config={"scenario": scenario}), "const-vel"
@@ -66,17 +56,19 @@ def measure(scenario: str, episodes: int, seed: int, max_steps: int = 200) -> di
             planner.reset()
             for i in range(max_steps):
                 full = (i // BLOCK) % 2 == 0
+                sim, before = u.sim, u.sim.sumo_wall_s
                 if full:
                     obs, _, term, trunc, _ = env.step(planner.act(obs))
-                    if term or trunc:
-                        break
-                elif u._sim_step(hold):
+                    done = term or trunc
+                else:
+                    done = bool(u._sim_step(hold))
+                if done:
                     break
-                if i % BLOCK:
-                    times["full env step" if full else "simulation step alone"].append(last[0])
+                if i % BLOCK:  # the first step of a block follows the other kind
+                    kind = "full env step" if full else "simulation step alone"
+                    times[kind].append(sim.sumo_wall_s - before)
             print(f"episode {ep + 1}/{episodes}", flush=True)
     finally:
-        libsumo.simulationStep = step
         env.close()
     return times
 

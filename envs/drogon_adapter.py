@@ -68,10 +68,10 @@ less than ``standing_drift_m`` set to standing (``snap``); or Const-Vel's (it st
 it is)."""
 
 STANDING_MPS = 0.5
+"""Below this speed (m/s, of its constant-velocity future) an agent counts as standing."""
 
 LOOP_LATENT_SCALE = 0.5
 """The adapter's default latent scale (see the module docstring; 1 = the paper's prior)."""
-"""Below this speed (m/s, of its constant-velocity future) an agent counts as standing."""
 
 
 def snap_drift(xy_m: np.ndarray, at_m: np.ndarray, drift_m: float) -> np.ndarray:

@@ -53,15 +53,13 @@ def test_bench_cases_report_a_share_of_their_wall_time(case):
 
 
 def test_sumo_step_split_times_both_kinds_of_step(tmp_path):
-    import libsumo
-
     spec = importlib.util.spec_from_file_location("sumo_step_split", BENCH / "sumo_step_split.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    step = libsumo.simulationStep
     out = tmp_path / "split.json"
     assert mod.main(["--episodes", "2", "--json", str(out)]) == 0
-    assert libsumo.simulationStep is step  # the timer is taken off again
     d = json.loads(out.read_text())["sumo_step_ms"]
     assert set(d) == {"full env step", "simulation step alone"}
+    # blocks of 10 alternate, the first of each left out: the two kinds take turns
     assert all(r["steps"] > 0 and r["median"] > 0.0 for r in d.values())
+    assert abs(d["full env step"]["steps"] - d["simulation step alone"]["steps"]) <= 2 * 9

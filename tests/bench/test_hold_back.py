@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from tests.conftest import load_bench_script
@@ -84,4 +86,28 @@ def test_predictor_options_are_checked_and_recorded(hb, tmp_path, capsys):
                    ' "horizon_steps": 40}, "episodes": {}}')  # fmt: skip
     with pytest.raises(SystemExit):
         hb.main(["--predictor-config", '{"drogon": {"standing": "model"}}', "--json", str(out)])
+    assert "another setup" in capsys.readouterr().err
+
+
+def test_a_resume_after_a_changed_default_is_refused(hb, tmp_path, capsys):
+    from envs.explain import AGENT_KINDS
+    from envs.predictors import predictor_settings
+
+    setup = {"seed": 0, "samples": 20, "time_limit_s": 40.0, "replan_hz": 2.0, "horizon_steps": 40}
+    settings = {p: predictor_settings(p) for p in ("const-vel", "drogon")}
+    done = {"termination": "arrived", "arrived": True, "collision": False, "sim_s": 9.0,
+            "held_s": 0.0, "held_s_by_kind": dict.fromkeys(AGENT_KINDS, 0.0)}  # fmt: skip
+    episodes = {p: {"urban-4way-signal/0": done} for p in settings}
+    args = ["--scenarios", "urban-4way-signal", "--episodes", "1", "--workers", "1"]
+    out = tmp_path / "x.json"
+    # today's settings: every episode is in the file, so it resumes with nothing to replay
+    out.write_text(json.dumps({"setup": {**setup, "predictor_settings": settings},
+                               "episodes": episodes}))  # fmt: skip
+    assert hb.main([*args, "--json", str(out)]) == 0
+    # the same options, but DROGON's default was another then: refused
+    settings["drogon"]["latent_scale"] += 1.0
+    out.write_text(json.dumps({"setup": {**setup, "predictor_settings": settings},
+                               "episodes": episodes}))  # fmt: skip
+    with pytest.raises(SystemExit):
+        hb.main([*args, "--json", str(out)])
     assert "another setup" in capsys.readouterr().err
