@@ -219,6 +219,20 @@ STANDING_WORDS = {
     "model": "as the model predicts them",
     "snap": "with their drifting samples stilled",
 }
+LANES_WORDS = {
+    "keep": "samples kept to their lane unless they change it",
+    "model": "samples as drawn",
+}
+
+
+def loop_settings_words(d: dict) -> str:
+    """The DROGON adapter's loop settings of a suite (``predictor_settings["drogon"]``) in
+    words; a suite run before ``lanes`` existed drew its samples as the model did."""
+    lanes = d.get("lanes", "model")
+    return (
+        f"standing agents {STANDING_WORDS.get(d['standing'], d['standing'])}, "
+        f"{LANES_WORDS.get(lanes, lanes)}"
+    )
 
 
 @renderer("headline", HELDOUT_FILE, "closed_loop_suite.json")
@@ -263,7 +277,7 @@ def headline() -> str:
     if d:  # open loop samples with the paper's prior; the loop with the adapter's settings
         caption += (
             f" DROGON in the loop: latent scale {d['latent_scale']:g} (open loop: 1, the "
-            f"paper's), standing agents {STANDING_WORDS.get(d['standing'], d['standing'])}."
+            f"paper's), {loop_settings_words(d)}."
         )
     return md_table(header, body, "lrrrrrr") + caption
 
@@ -736,13 +750,21 @@ def closed_loop_standing() -> str:
     rows = [
         ("Const-Vel", pick["const-vel"]),
         (
-            f"DROGON, the default: standing agents {STANDING_WORDS[d['standing']]}, latent "
-            f"scale {d['latent_scale']:g}",
+            f"DROGON, the default: {loop_settings_words(d)}, latent scale {d['latent_scale']:g}",
             pick["drogon"],
         ),
-        ("DROGON, latent scale 1: standing agents handed over to Const-Vel (`const-vel`)", latent1),
-        ("DROGON, latent scale 1: standing agents as the model predicts them (`model`)", model),
-        ("DROGON, latent scale 1: standing agents' drifting samples stilled (`snap`)", snap),
+        (
+            "DROGON, latent scale 1, samples as drawn: standing agents handed over to Const-Vel (`const-vel`)",
+            latent1,
+        ),
+        (
+            "DROGON, latent scale 1, samples as drawn: standing agents as the model predicts them (`model`)",
+            model,
+        ),
+        (
+            "DROGON, latent scale 1, samples as drawn: standing agents' drifting samples stilled (`snap`)",
+            snap,
+        ),
     ]
     return md_table(
         ["prediction", *SWEEP_COLUMNS], [[n, *sweep_cells(r)] for n, r in rows], "l" + "r" * 7
@@ -777,6 +799,13 @@ def closed_loop_latent_pick() -> str:
     """``drogon-sim compare`` of DROGON's latent scale in the loop on the tuning seeds."""
     arms = "A = DROGON with `latent_scale=1` (the prior), B = with `latent_scale=0.5`"
     return paired_table("closed_loop_latent_pick.json", arms, ", not the suite's")
+
+
+@renderer("closed_loop_lanes_pick", "closed_loop_lanes_pick.json")
+def closed_loop_lanes_pick() -> str:
+    """``drogon-sim compare`` of DROGON's ``lanes`` setting in the loop on the tuning seeds."""
+    arms = 'A = DROGON with `lanes="model"`, B = with `lanes="keep"`'
+    return paired_table("closed_loop_lanes_pick.json", arms, ", not the suite's")
 
 
 @renderer("closed_loop_paired", "closed_loop_paired.json")

@@ -341,8 +341,11 @@ def closed_loop(
     if previous is not None:
         try:
             result = merge_results(previous, result)
-        except SuiteError as exc:
-            raise click.ClickException(f"--update: {exc}; {json_path} is left as it was") from None
+        except SuiteError as exc:  # keep this run's results: they may have taken hours
+            kept = write_json(result, Path(json_path).with_suffix(".not-merged.json"))
+            raise click.ClickException(
+                f"--update: {exc}; {json_path} is left as it was, this run's results are in {kept}"
+            ) from None
     click.echo(markdown_table(result["table"]))
     if by_scenario:
         click.echo("")

@@ -29,6 +29,14 @@ stay where they are); the choice was made on suite seeds other than the evaluati
 standing agent (those whose end point is at least ``standing_drift_m`` away) and sets the
 others to standing where it is, their weights unchanged; ``standing="model"`` keeps the
 model's samples as they are.
+**Lanes.** DROGON's samples of a car driving along its lane drift sideways by half a metre
+or so over the horizon (its heatmap cells are 2 m), and a car in the next lane that
+drifts towards the ego's lane, its box turned with its drift, comes within the planner's
+margin of the ego beside it. ``lanes="keep"`` removes that drift: each sample of a
+vehicle on a lane before the junction that stays in its lane is moved onto the lane's
+centre line at the same arc length, up to where it leaves the lane (into the junction),
+and keeps that shift after (:func:`envs.road.keep_to_lane`); a sample that leaves the
+lane sideways (a lane change) is kept as the model drew it.
 **Sampling spread.** In the loop the adapter draws DROGON's latent from ``N(0, s^2 I)``
 with ``s = latent_scale`` = :data:`LOOP_LATENT_SCALE` (0.5) rather than the prior
 ``N(0, I)`` (s = 1, the paper's and ``drogon-sim evaluate``'s default): the samples of
@@ -55,7 +63,7 @@ import numpy as np
 from envs.bev import BEV_CHANNELS, DEFAULT_FRAME_SOURCE, check_frame_source
 from envs.geometry import apply
 from envs.prediction import WorldPrediction, const_vel_prediction, pad_intention, resample_time
-from sim.conventions import DT_S, invert_se2
+from sim.conventions import DT_S, AgentClass, invert_se2
 
 OUTSIDE_GRID = ("const-vel", "model")
 """What :class:`DrogonEnvPredictor` predicts for an agent that leaves its grid:
@@ -66,6 +74,27 @@ STANDING = ("model", "snap", "const-vel")
 :data:`STANDING_MPS`): the model's future; the model's future with the samples that drift
 less than ``standing_drift_m`` set to standing (``snap``); or Const-Vel's (it stays where
 it is)."""
+
+LANES = ("model", "keep")
+"""What :class:`DrogonEnvPredictor` does with the model's samples of a vehicle on a lane
+before the junction: keeps them (``model``), or removes their drift within the lane
+(``keep``: :func:`envs.road.keep_to_lane`; samples that change lanes are kept)."""
+
+LANE_KEEP_CLASSES = frozenset(
+    int(c)
+    for c in (
+        AgentClass.CAR,
+        AgentClass.TRUCK,
+        AgentClass.BUS,
+        AgentClass.MOTORCYCLE,
+        AgentClass.OTHER_VEHICLE,
+    )
+)
+"""Agent classes whose samples ``lanes="keep"`` moves: cars, trucks, buses, motorcycles
+and other vehicles (:class:`sim.conventions.AgentClass`; not cyclists or pedestrians)."""
+
+LANE_KEEP_MAX_ANGLE_RAD = 0.5
+"""``lanes="keep"`` leaves an agent alone whose heading differs from its lane's by more."""
 
 STANDING_MPS = 0.5
 """Below this speed (m/s, of its constant-velocity future) an agent counts as standing."""
@@ -147,12 +176,14 @@ class DrogonEnvPredictor:
             Const-Vel; ``model`` keeps DROGON's output for them.
         standing_drift_m: ``snap``: a standing agent's sample whose end point is at
             least this far from where the agent stands is a start and is kept.
+        lanes: one of :data:`LANES` (see the module docstring): ``keep`` removes the
+            drift within their lane from the samples of vehicles on a lane.
         goal_temperature, latent_scale: DROGON's sampling settings
             (:class:`drogon.predictor.DrogonPredictor`; 1 = the paper's); the
             latent scale defaults to :data:`LOOP_LATENT_SCALE` (see the module docstring).
 
     Raises:
-        ValueError: an unknown ``bev``, ``outside_grid`` or ``standing`` (the message
+        ValueError: an unknown ``bev``, ``outside_grid``, ``standing`` or ``lanes`` (the message
             lists the known ones), a negative ``grid_margin_m`` or a
             ``standing_drift_m`` that is not positive.
         CheckpointMismatch: at the first prediction in an env whose BEV settings the
@@ -172,6 +203,7 @@ class DrogonEnvPredictor:
         grid_margin_m: float = 2.0,
         standing: str = "const-vel",
         standing_drift_m: float = 2.0,
+        lanes: str = "keep",
         goal_temperature: float = 1.0,
         latent_scale: float = LOOP_LATENT_SCALE,
     ) -> None:
@@ -182,6 +214,9 @@ class DrogonEnvPredictor:
             raise ValueError(f"unknown outside_grid {outside_grid!r}; known: {list(OUTSIDE_GRID)}")
         if standing not in STANDING:
             raise ValueError(f"unknown standing {standing!r}; known: {list(STANDING)}")
+        if lanes not in LANES:
+            raise ValueError(f"unknown lanes {lanes!r}; known: {list(LANES)}")
+        self.lanes = lanes
         if not grid_margin_m >= 0.0:
             raise ValueError(f"grid_margin_m={grid_margin_m!r}: expected a distance >= 0")
         if not 0.0 < standing_drift_m < float("inf"):
@@ -259,6 +294,8 @@ class DrogonEnvPredictor:
             now,
         )
         self.last_model_prediction, self.last_handed_over = model, ()
+        if self.lanes == "keep":
+            model = self.keep_lanes(env, model)
         if self.outside_grid == "model" and self.standing == "model":
             return model
         cv = const_vel_prediction(env, ids, num_samples, horizon_steps)
@@ -279,6 +316,54 @@ class DrogonEnvPredictor:
             xy[snap] = snap_drift(xy[snap], cv.xy_m[snap, 0, :1], self.standing_drift_m)
         self.last_handed_over = tuple(v for v, o in zip(ids, leaves, strict=True) if o)
         return WorldPrediction(ids, xy, weights, model.intention, valid, now)
+
+    @staticmethod
+    def keep_lanes(env, pred: WorldPrediction) -> WorldPrediction:
+        """``pred`` with the drift within their lane removed from the samples of the
+        vehicles that drive along a lane (not in the junction) in its direction: the
+        vehicles of :data:`LANE_KEEP_CLASSES` on a normal edge, within the lane of it
+        nearest to them, heading within :data:`LANE_KEEP_MAX_ANGLE_RAD` of it
+        (:func:`envs.road.keep_to_lane`; the env's ``agents`` and ``road``; an env
+        without them gets ``pred`` back)."""
+        from envs.road import keep_to_lane
+
+        ag, road = getattr(env, "agents", None), getattr(env, "road", None)
+        if ag is None or road is None:  # an env without a road map: nothing to keep to
+            return pred
+        row = {v: i for i, v in enumerate(ag.ids)}
+        xy = None
+        for j, vid in enumerate(pred.agent_ids):
+            i = row.get(vid)
+            if i is None or not pred.valid[j] or int(ag.agent_class[i]) not in LANE_KEEP_CLASSES:
+                continue
+            edge = road.net.edges.get(ag.road_ids[i])
+            if edge is None or edge.function != "" or not edge.lanes:
+                continue
+            pos = ag.xy_m[i]
+            best = None
+            for ln in edge.lanes:
+                path = road.lane_path(ln.id)
+                if path is None:
+                    continue
+                s, lat = path.project(pos)
+                if best is None or abs(float(lat)) < abs(best[2]):
+                    best = (ln, path, float(lat), float(s))
+            if best is None:
+                continue
+            ln, path, lat0, s0 = best
+            if abs(lat0) >= 0.5 * ln.width_m:  # not on a lane of its edge
+                continue
+            dh = float(path.heading_at(s0)) - float(ag.yaw_rad[i])
+            if abs(np.arctan2(np.sin(dh), np.cos(dh))) > LANE_KEEP_MAX_ANGLE_RAD:
+                continue
+            if xy is None:
+                xy = pred.xy_m.copy()
+            xy[j] = keep_to_lane(path, ln.width_m, pred.xy_m[j], pos).astype(xy.dtype)
+        if xy is None:
+            return pred
+        return WorldPrediction(
+            pred.agent_ids, xy, pred.weights, pred.intention, pred.valid, pred.time_s
+        )
 
     @staticmethod
     def stands(cv_paths_xy_m: np.ndarray) -> np.ndarray:

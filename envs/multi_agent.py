@@ -54,8 +54,8 @@ RESET_OPTIONS = ("routes",)
 
 class EgoSlot(gym.Env):
     """One ego of the multi-ego env, with the attributes predictors and the prediction
-    wrapper read from a single-ego env (``sim``, ``history``, ``observed_ids``,
-    ``files``, ``render_overlays``): wrap it in
+    wrapper read from a single-ego env (``sim``, ``history``, ``agents``, ``road``,
+    ``observed_ids``, ``files``, ``render_overlays``): wrap it in
     :class:`envs.wrappers.PredictionObservation` to compute its predictions. It is
     stepped only through :class:`MultiEgoIntersectionEnv`.
 
@@ -89,6 +89,11 @@ class EgoSlot(gym.Env):
     @property
     def sim(self) -> SumoSimulation | None:
         return self.multi.sim
+
+    @property
+    def road(self):
+        """The scenario's :class:`envs.road.RoadMap` (the multi-ego env's)."""
+        return self.multi.road
 
     def reset(self, *, seed=None, options=None):  # noqa: D102 - see the class docstring
         raise EnvError(f"{self.name} is reset through MultiEgoIntersectionEnv.reset()")

@@ -146,6 +146,50 @@ class LanePath:
         return s, lat
 
 
+def keep_to_lane(
+    path: LanePath, width_m: float, samples_xy_m: np.ndarray, now_xy_m: np.ndarray
+) -> np.ndarray:
+    """Predicted samples of an agent on the lane ``path`` with their drift within the lane
+    removed: a map prior (vehicles hold the centre of their lane unless they change it).
+
+    A sample that leaves the lane sideways (``|lateral| >= width_m / 2`` before the lane's
+    end: a lane change) is kept as it is. Every other sample is moved, at each step while
+    it is on the lane, to its arc length on the centre line at the agent's lateral
+    offset now; past the lane's end (into the junction) it keeps the last step's shift,
+    so its path stays continuous and its progress along the lane is the model's.
+
+    Args:
+        path: the lane's centre line; width_m: its width.
+        samples_xy_m: ``(K, T, 2)`` world-frame samples.
+        now_xy_m: ``(2,)`` the agent's centre now.
+
+    Returns:
+        ``(K, T, 2)`` float64 samples.
+    """
+    xy = np.asarray(samples_xy_m, np.float64)
+    k, t = xy.shape[:2]
+    s, lat = path.project(xy)  # (K, T)
+    _, lat0 = path.project(np.asarray(now_xy_m, np.float64))
+    on = s < path.length_m - 1e-6  # before the lane's end (a point past it projects onto it)
+    sideways = on & (np.abs(lat) >= 0.5 * width_m)
+    out_of_lane = ~on | sideways
+    first_out = np.where(out_of_lane.any(axis=1), out_of_lane.argmax(axis=1), t)  # (K,)
+    keep = ~sideways.any(axis=1) & (first_out > 0)
+    if not keep.any():
+        return xy
+    h = path.heading_at(s)
+    normal = np.stack([-np.sin(h), np.cos(h)], axis=-1)  # left of the lane
+    moved = path.point_at(s) + float(lat0) * normal  # (K, T, 2)
+    steps = np.arange(t)[None, :]
+    in_lane = steps < first_out[:, None]  # (K, T)
+    last = np.clip(first_out - 1, 0, t - 1)
+    shift_last = (moved - xy)[np.arange(k), last]  # (K, 2)
+    shift = np.where(in_lane[..., None], moved - xy, shift_last[:, None])
+    out = xy.copy()
+    out[keep] += shift[keep]
+    return out
+
+
 # ---------------------------------------------------------------------- net topology
 def _lane_index(lane_id: str) -> int:
     return int(lane_id.rsplit("_", 1)[1])
@@ -212,6 +256,7 @@ class RoadMap:
         self._conns = _read_lane_connections(Path(files.net))
         self._lane_shape: dict[str, np.ndarray] = {}
         self._lane_width: dict[str, float] = {}
+        self._lane_paths: dict[str, LanePath] = {}
         for e in self.net.edges.values():
             for ln in e.lanes:
                 self._lane_shape[ln.id] = ln.shape_xy_m
@@ -341,6 +386,15 @@ class RoadMap:
                 float(path.s_m[len(inside) - 1 - inside[::-1].argmax()]),
             )
         return float(s0), float(s1)
+
+    def lane_path(self, lane_id: str) -> LanePath | None:
+        """The centre line of lane ``lane_id`` (None for a lane the net does not list)."""
+        shape = self._lane_shape.get(lane_id)
+        if shape is None or len(shape) < 2:
+            return None
+        if lane_id not in self._lane_paths:
+            self._lane_paths[lane_id] = LanePath.from_points(shape, (lane_id,))
+        return self._lane_paths[lane_id]
 
     def lane_width_m(self, lane_id: str) -> float:
         return self._lane_width.get(lane_id, 3.2)

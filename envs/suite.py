@@ -580,6 +580,11 @@ def planner_settings(cfg: SuiteConfig) -> dict:
     return out
 
 
+def _as_stored(x):
+    """``x`` as its JSON file holds it (tuples become lists, paths strings)."""
+    return json.loads(json.dumps(x, default=str))
+
+
 def merge_results(old: dict, new: dict) -> dict:
     """``new``'s (planner, predictor) pairs replace theirs in ``old``; the others are kept.
 
@@ -591,18 +596,25 @@ def merge_results(old: dict, new: dict) -> dict:
     Raises:
         SuiteError: a setting of :data:`MERGE_MUST_MATCH` differs (named).
     """
-    a, b = old["config"], new["config"]
-    bad = [k for k in MERGE_MUST_MATCH if a.get(k) != b.get(k)]
+    # compared as stored: a result read back from JSON holds lists where a fresh one holds
+    # tuples (scenarios, the planners' acceleration sets)
+    a, b = _as_stored(old["config"]), _as_stored(new["config"])
+    bad = [(k, a.get(k), b.get(k)) for k in MERGE_MUST_MATCH if a.get(k) != b.get(k)]
     sa, sb = a.get("planner_settings"), b.get("planner_settings")
     if sa is None or sb is None:  # results from before settings were recorded
         if set(a["planners"]) & set(b["planners"]):
-            bad.append("planner_settings")
+            bad.append(("planner_settings", sa, sb))
     else:
-        bad += [f"planner_settings[{n}]" for n in sorted(set(sa) & set(sb)) if sa[n] != sb[n]]
+        for n in sorted(set(sa) & set(sb)):
+            bad += [
+                (f"planner_settings[{n}][{k}]", sa[n].get(k), sb[n].get(k))
+                for k in sorted(set(sa[n]) | set(sb[n]))
+                if sa[n].get(k) != sb[n].get(k)
+            ]
     if bad:
         raise SuiteError(
             "cannot merge suite results run with different settings: "
-            + "; ".join(f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in bad)
+            + "; ".join(f"{k}: {x!r} -> {y!r}" for k, x, y in bad)
         )
     pairs = {(r["planner"], r["predictor"]) for r in new["rows"]}
     rows = [r for r in old["rows"] if (r["planner"], r["predictor"]) not in pairs] + new["rows"]

@@ -204,3 +204,77 @@ def test_bad_hand_over_settings_are_named(tiny_config):
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(ValueError, match="standing_drift_m=.*expected a distance > 0"):
             _tiny_predictor(tiny_config, standing="snap", standing_drift_m=bad)
+
+
+# ---------------------------------------------------------------------- lanes
+def test_keep_to_lane_removes_the_drift_within_the_lane_and_keeps_lane_changes():
+    from envs.road import LanePath, keep_to_lane
+
+    lane = LanePath.from_points(np.array([[0.0, 0.0], [50.0, 0.0]]))  # +x, ends at x = 50
+    t = np.arange(1, 41)[:, None] * 0.1  # (T, 1)
+    x = 30.0 + 8.0 * t[:, 0]  # 30.8 .. 62 m: leaves the lane at x = 50 (step 25)
+    drift = np.stack([x, 0.2 + 0.3 * t[:, 0]], -1)  # 1.4 m off-centre at the end, in lane
+    change = np.stack([x, 0.2 + 0.9 * t[:, 0]], -1)  # past 1.6 m at 1.6 s: a lane change
+    out = keep_to_lane(lane, 3.2, np.stack([drift, change]), np.array([30.0, 0.2]))
+    on = x < 50.0
+    np.testing.assert_allclose(out[0, on, 0], x[on])  # the model's progress along the lane
+    np.testing.assert_allclose(out[0, on, 1], 0.2)  # at the lateral offset it has now
+    last = np.flatnonzero(on)[-1]  # past the lane's end: the last step's shift
+    np.testing.assert_allclose(out[0, ~on], drift[~on] + (out[0, last] - drift[last]))
+    np.testing.assert_array_equal(out[1], change)  # the lane change is the model's
+    # on a bend the kept sample lies on the centre line
+    bend = LanePath.from_points(np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 10.0], [20.0, 60.0]]))
+    s = np.linspace(1.0, 40.0, 40)
+    wobble = bend.point_at(s) + np.stack([0.0 * s, 0.3 * np.sin(s)], -1)
+    kept = keep_to_lane(bend, 3.2, wobble[None], bend.point_at(0.5))
+    _, lat = bend.project(kept[0])
+    np.testing.assert_allclose(lat, 0.0, atol=1e-9)
+
+
+def _lane_env(scene):
+    from envs.road import LanePath
+    from tests.envs.test_bev import agent_frame
+
+    env = _env(scene)
+    env.agents = agent_frame(11)  # "a" at (13.8, -3) driving +x, "b" parked at (-12, 4)
+    lane = LanePath.from_points(np.array([[-100.0, -3.0], [100.0, -3.0]]), ("e_0",))
+    edge = SimpleNamespace(function="", lanes=[SimpleNamespace(id="e_0", width_m=3.2)])
+    env.road = SimpleNamespace(
+        net=SimpleNamespace(edges={"e": edge}), lane_path=lambda lid: lane if lid == "e_0" else None
+    )
+    return env
+
+
+def test_lanes_keep_moves_only_in_lane_samples_of_vehicles_on_a_lane(tiny_config, scene):
+    env = _lane_env(scene)
+    kw = dict(outside_grid="model", standing="model")
+    raw = _tiny_predictor(tiny_config, lanes="model", **kw).predict(env, ("a", "b"), 6, 40)
+    pred = _tiny_predictor(tiny_config, **kw)  # lanes="keep", the default
+    out = pred.predict(env, ("a", "b"), 6, 40)
+    np.testing.assert_array_equal(pred.last_model_prediction.xy_m, raw.xy_m)  # the model's own
+    np.testing.assert_array_equal(out.xy_m[1], raw.xy_m[1])  # "b" is 7 m off the lane: alone
+    np.testing.assert_array_equal(out.weights, raw.weights)
+    moved = 0
+    for k in range(6):
+        a, r = out.xy_m[0, k], raw.xy_m[0, k]
+        if np.array_equal(a, r):  # kept: it leaves the lane sideways
+            assert (np.abs(r[:, 1] + 3.0) >= 1.6).any()
+        else:  # moved onto the centre line (the car is on it now), x as the model's
+            np.testing.assert_allclose(a[:, 1], -3.0, atol=1e-4)
+            np.testing.assert_allclose(a[:, 0], r[:, 0], atol=1e-4)
+            moved += 1
+    assert pred.lanes == "keep" and moved > 0
+    # a pedestrian, or a car across its lane, is left alone
+    env.agents.agent_class[0] = 5
+    np.testing.assert_array_equal(pred.predict(env, ("a", "b"), 6, 40).xy_m, raw.xy_m)
+    env.agents.agent_class[0] = 0
+    env.agents.yaw_rad[0] = 1.0
+    np.testing.assert_array_equal(pred.predict(env, ("a", "b"), 6, 40).xy_m, raw.xy_m)
+    # an env without a road map keeps the model's samples
+    del env.road
+    np.testing.assert_array_equal(pred.predict(env, ("a", "b"), 6, 40).xy_m, raw.xy_m)
+
+
+def test_an_unknown_lanes_setting_is_named(tiny_config):
+    with pytest.raises(ValueError, match=r"unknown lanes 'snap'; known: \['model', 'keep'\]"):
+        _tiny_predictor(tiny_config, lanes="snap")

@@ -108,12 +108,32 @@ def test_merging_replaces_the_pairs_run_again_and_keeps_the_others():
     # the planner's settings must match too: the new pairs drove with another margin
     other = _result([("prediction", "drogon")])
     other["config"]["planner_settings"] = _settings(["prediction"], safety_margin_m=0.7)
-    with pytest.raises(SuiteError, match=r"planner_settings\[prediction\]"):
+    with pytest.raises(
+        SuiteError, match=r"planner_settings\[prediction\]\[safety_margin_m\]: 0.5 -> 0.7"
+    ):
         merge_results(old, other)
     # results that do not say what their planner drove with cannot be merged with it
     del old["config"]["planner_settings"]
     with pytest.raises(SuiteError, match="planner_settings"):
         merge_results(old, new)
+
+
+def test_a_result_read_back_from_json_merges_with_a_fresh_one():
+    from envs.suite import merge_results
+
+    # a fresh result holds tuples (scenarios, the planner's accelerations), its file lists
+    stored = json.loads(
+        json.dumps(_result([("prediction", "const-vel"), ("prediction", "drogon")]))
+    )
+    assert isinstance(stored["config"]["planner_settings"]["prediction"]["accels_mps2"], list)
+    fresh = _result([("prediction", "drogon")], collision=1.0, scenarios=("x",))
+    assert isinstance(fresh["config"]["planner_settings"]["prediction"]["accels_mps2"], tuple)
+    merged = merge_results(stored, fresh)
+    assert {r["predictor"]: r["collision"] for r in merged["table"]} == {
+        "const-vel": 0.0,
+        "drogon": 1.0,
+    }
+    json.dumps(merged)
 
 
 def test_suite_results_record_the_resolved_planner_settings():
@@ -150,7 +170,9 @@ def test_suite_results_record_the_resolved_predictor_settings():
     # merged pairs bring their settings; the others keep theirs
     old = _result([("prediction", "const-vel"), ("prediction", "drogon")])
     new = _result([("prediction", "drogon")], predictor_settings={"drogon": {"latent_scale": 0.5}})
-    assert merge_results(old, new)["config"]["predictor_settings"] == {"drogon": {"latent_scale": 0.5}}
+    assert merge_results(old, new)["config"]["predictor_settings"] == {
+        "drogon": {"latent_scale": 0.5}
+    }
     old["config"]["predictor_settings"] = {"const-vel": {"history_frames": 5}, "drogon": d}
     merged = merge_results(old, new)["config"]["predictor_settings"]
     assert merged == {"const-vel": {"history_frames": 5}, "drogon": {"latent_scale": 0.5}}
@@ -169,6 +191,9 @@ def test_update_refuses_a_mismatch_and_leaves_the_file(tmp_path, monkeypatch):
     r = CliRunner().invoke(closed_loop, [*args, "--json", str(path), "--update"])
     assert r.exit_code == 1 and "episodes: 5 -> 1" in r.output and "left as it was" in r.output
     assert path.read_text() == before
+    kept = tmp_path / "suite.not-merged.json"  # the run's own results are not lost
+    assert str(kept) in r.output.replace("\n", "")
+    assert json.loads(kept.read_text())["config"]["episodes"] == 1
     r = CliRunner().invoke(closed_loop, [*args, "--update"])
     assert r.exit_code == 2 and "--update needs --json FILE" in r.output
 
