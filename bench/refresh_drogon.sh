@@ -3,8 +3,8 @@
 #
 #   nohup bench/refresh_drogon.sh > runs/refresh_drogon.log 2>&1 &
 #
-# Steps (each prints a start line; about 40 minutes on 2 idle cores, the closed-loop
-# suite being most of it):
+# Steps (each prints a start line; about 2 hours on 2 idle cores, the closed loop being
+# most of it):
 #   1. copy RUN/best/{model.safetensors,config.json}, RUN/splits.json and RUN/state.pt
 #      (the resume state) into CKPT;
 #   2. held-out evaluation (bench/results/heldout_drogon.json);
@@ -12,13 +12,17 @@
 #   4. the learning curve (bench/results/training_curve.json, docs/img/learning_curve.png);
 #   5. inference latency (bench_inference_v2.json, and the inference / drogon bench rows);
 #   6. the 200-episode closed-loop suite, and DROGON's row with analytic frames;
-#   7. the BEV gap with this checkpoint;
-#   8. the generated docs (bench/make_docs.py).
+#   7. what is built on the suite's DROGON rows: suite seeds 1 and 2, the paired
+#      comparison, where the time goes (both hold-back files), the predictions inside the
+#      loop, both planner sweeps and the DROGON video (the resumable ones start afresh:
+#      their recorded settings hold the checkpoint's digest, so a resume is refused);
+#   8. the BEV gap with this checkpoint;
+#   9. the generated docs (bench/make_docs.py).
 # Environment:
 #   RUN      training run folder        (default runs/drogon-small-v2)
 #   CKPT     shipped checkpoint folder  (default checkpoints/drogon-small)
 #   HELDOUT  held-out samples           (default data/heldout30)
-#   SKIP     space-separated step numbers to skip, e.g. "7" without the BEV gap sets
+#   SKIP     space-separated step numbers to skip, e.g. "8" without the BEV gap sets
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUN=${RUN:-runs/drogon-small-v2}
@@ -80,10 +84,35 @@ if ! skip 6; then
     --env-config '{"time_limit_s": 40}' --by-scenario --json "$R/closed_loop_drogon_analytic.json"
 fi
 if ! skip 7; then
-  step 7 "BEV gap"
+  step 7 "closed loop built on the suite: seeds 1 and 2, paired, hold-back, in-loop, sweeps, video"
+  for s in 1 2; do
+    $DS closed-loop --planner prediction --predictor drogon \
+      --scenarios urban-4way-signal,priority-4way --episodes 100 --seed $s --workers 2 \
+      --samples 20 --env-config '{"time_limit_s": 40}' --json "$R/closed_loop_suite_seed$s.json" --update
+  done
+  $DS compare "$R/closed_loop_suite.json" "$R/closed_loop_suite_seed1.json" "$R/closed_loop_suite_seed2.json" \
+    --a prediction:const-vel --b prediction:drogon --by-scenario \
+    --plot docs/img/closed_loop_paired.png --json "$R/closed_loop_paired.json"
+  rm -f "$R/closed_loop_hold_back.json" "$R/closed_loop_hold_back_model.json" \
+    "$R/closed_loop_body_margin.json" "$R/closed_loop_risk_sweep.json"
+  $PY bench/hold_back.py --scenarios urban-4way-signal,priority-4way --episodes 100 \
+    --predictors const-vel,drogon --json "$R/closed_loop_hold_back.json"
+  $PY bench/hold_back.py --scenarios urban-4way-signal,priority-4way --episodes 100 \
+    --predictors const-vel,drogon --predictor-config '{"drogon": {"standing": "model"}}' \
+    --json "$R/closed_loop_hold_back_model.json"
+  $PY bench/in_loop_accuracy.py --scenarios urban-4way-signal,priority-4way --episodes 5 \
+    --seed 0 --json "$R/in_loop_accuracy.json"
+  $PY bench/planner_sweep.py --grid body=boxes,discs --grid safety_margin_m=1.0,0.75,0.5 \
+    --json "$R/closed_loop_body_margin.json"
+  $PY bench/planner_sweep.py --grid max_risk=0.1,0.2,0.3 --json "$R/closed_loop_risk_sweep.json"
+  $DS closed-loop --planner prediction --predictor drogon --scenarios urban-4way-signal \
+    --episodes 1 --seed 0 --samples 20 --env-config '{"time_limit_s": 40}' --video docs/img/closed_loop
+fi
+if ! skip 8; then
+  step 8 "BEV gap"
   $PY bench/bev_gap.py --lidar data/bevgap_lidar --analytic data/bevgap_analytic --ckpt "$CKPT" \
     --json "$R/bev_gap.json"
 fi
-step 8 "docs"
+step 9 "docs"
 $PY bench/make_docs.py
 echo "refresh done ($(date -u +%H:%M:%S) UTC)"

@@ -137,11 +137,31 @@ def _predictor_class(name: str) -> type | None:
     return None
 
 
+def checkpoint_digest(path: str | Path) -> str | None:
+    """The first 16 hex digits of the SHA-256 of a checkpoint's ``model.safetensors`` (a
+    run folder's, or the file itself); None where there is none. Two checkpoints at one
+    path (a refreshed ``checkpoints/drogon-small``) differ here."""
+    import hashlib
+
+    p = Path(path)
+    if p.is_dir():
+        p = p / "model.safetensors"
+    if not p.is_file():
+        return None
+    h = hashlib.sha256()
+    with p.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
 def predictor_settings(name: str, **kwargs: object) -> dict:
     """Every keyword setting predictor ``name`` is built with: its class's defaults with
     ``kwargs`` on top, as plain JSON values (paths as strings), without building it (no
-    checkpoint is read). DROGON's includes the checkpoint path it loads. A registered
-    predictor whose class is not known here gives its ``kwargs`` as they are.
+    model is built). DROGON's includes the checkpoint path it loads and the digest of its
+    weights (:func:`checkpoint_digest`), so results of another checkpoint at the same path
+    are told apart. A registered predictor whose class is not known here gives its
+    ``kwargs`` as they are.
     """
     cls = _predictor_class(name)
     out: dict[str, object] = {}
@@ -153,10 +173,12 @@ def predictor_settings(name: str, **kwargs: object) -> dict:
     out.update(kwargs)
     if name == "drogon":
         path = Path(out.get("checkpoint") or DEFAULT_CHECKPOINT)
+        digest = checkpoint_digest(path)  # the file it loads (relative paths: from here)
         root = Path(__file__).resolve().parents[1]
         if path.is_absolute() and path.is_relative_to(root):  # the repository's, not a machine's
             path = path.relative_to(root)
         out["checkpoint"] = path
+        out["checkpoint_sha256"] = digest
     return {
         k: str(v) if isinstance(v, Path) else v
         for k, v in out.items()

@@ -178,6 +178,24 @@ def test_suite_results_record_the_resolved_predictor_settings():
     assert merged == {"const-vel": {"history_frames": 5}, "drogon": {"latent_scale": 0.5}}
 
 
+def test_drogon_settings_tell_two_checkpoints_at_one_path_apart(tmp_path):
+    from envs.predictors import predictor_settings
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "model.safetensors").write_bytes(b"weights one")
+    first = predictor_settings("drogon", checkpoint=run)
+    assert first["checkpoint"] == str(run) and len(first["checkpoint_sha256"]) == 16
+    file_form = predictor_settings("drogon", checkpoint=run / "model.safetensors")
+    assert file_form["checkpoint_sha256"] == first["checkpoint_sha256"]  # folder or file
+    (run / "model.safetensors").write_bytes(b"weights two")  # refreshed in place
+    assert (
+        predictor_settings("drogon", checkpoint=run)["checkpoint_sha256"]
+        != first["checkpoint_sha256"]
+    )
+    assert predictor_settings("drogon", checkpoint=tmp_path / "none")["checkpoint_sha256"] is None
+
+
 def test_update_refuses_a_mismatch_and_leaves_the_file(tmp_path, monkeypatch):
     import envs.suite as suite
 
