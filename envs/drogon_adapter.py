@@ -81,15 +81,12 @@ before the junction: keeps them (``model``), or removes their drift within the l
 (``keep``: :func:`envs.road.keep_to_lane`; samples that change lanes are kept)."""
 
 LANE_KEEP_CLASSES = frozenset(
-    int(c)
-    for c in (
-        AgentClass.CAR,
-        AgentClass.TRUCK,
-        AgentClass.BUS,
-        AgentClass.MOTORCYCLE,
-        AgentClass.OTHER_VEHICLE,
+    map(
+        int,
+        (AgentClass.CAR, AgentClass.TRUCK, AgentClass.BUS, AgentClass.MOTORCYCLE,
+         AgentClass.OTHER_VEHICLE),
     )
-)
+)  # fmt: skip
 """Agent classes whose samples ``lanes="keep"`` moves: cars, trucks, buses, motorcycles
 and other vehicles (:class:`sim.conventions.AgentClass`; not cyclists or pedestrians)."""
 
@@ -294,17 +291,18 @@ class DrogonEnvPredictor:
             now,
         )
         self.last_model_prediction, self.last_handed_over = model, ()
-        if self.lanes == "keep":
-            model = self.keep_lanes(env, model)
+        leaves = np.zeros(len(ids), bool)
+        if self.outside_grid == "const-vel" or self.standing != "model":
+            cv = const_vel_prediction(env, ids, num_samples, horizon_steps)
+            if self.outside_grid == "const-vel":
+                leaves |= self.leaves_grid(cv.xy_m[:, 0], sample.world_from_local)
+            if self.standing == "const-vel":
+                leaves |= self.stands(cv.xy_m[:, 0])
+            leaves &= cv.valid
+        if self.lanes == "keep":  # the agents handed over keep Const-Vel's future
+            model = self.keep_lanes(env, model, skip=leaves)
         if self.outside_grid == "model" and self.standing == "model":
             return model
-        cv = const_vel_prediction(env, ids, num_samples, horizon_steps)
-        leaves = np.zeros(len(ids), bool)
-        if self.outside_grid == "const-vel":
-            leaves |= self.leaves_grid(cv.xy_m[:, 0], sample.world_from_local)
-        if self.standing == "const-vel":
-            leaves |= self.stands(cv.xy_m[:, 0])
-        leaves &= cv.valid
         snap = np.zeros(len(ids), bool)
         if self.standing == "snap":
             snap = self.stands(cv.xy_m[:, 0]) & cv.valid & model.valid & ~leaves
@@ -318,13 +316,13 @@ class DrogonEnvPredictor:
         return WorldPrediction(ids, xy, weights, model.intention, valid, now)
 
     @staticmethod
-    def keep_lanes(env, pred: WorldPrediction) -> WorldPrediction:
+    def keep_lanes(env, pred: WorldPrediction, skip: np.ndarray | None = None) -> WorldPrediction:
         """``pred`` with the drift within their lane removed from the samples of the
         vehicles that drive along a lane (not in the junction) in its direction: the
         vehicles of :data:`LANE_KEEP_CLASSES` on a normal edge, within the lane of it
         nearest to them, heading within :data:`LANE_KEEP_MAX_ANGLE_RAD` of it
         (:func:`envs.road.keep_to_lane`; the env's ``agents`` and ``road``; an env
-        without them gets ``pred`` back)."""
+        without them gets ``pred`` back). Rows where ``skip`` is True are left alone."""
         from envs.road import keep_to_lane
 
         ag, road = getattr(env, "agents", None), getattr(env, "road", None)
@@ -334,7 +332,12 @@ class DrogonEnvPredictor:
         xy = None
         for j, vid in enumerate(pred.agent_ids):
             i = row.get(vid)
-            if i is None or not pred.valid[j] or int(ag.agent_class[i]) not in LANE_KEEP_CLASSES:
+            if (
+                i is None
+                or not pred.valid[j]
+                or (skip is not None and skip[j])
+                or int(ag.agent_class[i]) not in LANE_KEEP_CLASSES
+            ):
                 continue
             edge = road.net.edges.get(ag.road_ids[i])
             if edge is None or edge.function != "" or not edge.lanes:

@@ -264,6 +264,8 @@ def test_lanes_keep_moves_only_in_lane_samples_of_vehicles_on_a_lane(tiny_config
             np.testing.assert_allclose(a[:, 0], r[:, 0], atol=1e-4)
             moved += 1
     assert pred.lanes == "keep" and moved > 0
+    skipped = pred.keep_lanes(env, raw, skip=np.array([True, False]))  # "a" handed over
+    np.testing.assert_array_equal(skipped.xy_m, raw.xy_m)
     # a pedestrian, or a car across its lane, is left alone
     env.agents.agent_class[0] = 5
     np.testing.assert_array_equal(pred.predict(env, ("a", "b"), 6, 40).xy_m, raw.xy_m)
