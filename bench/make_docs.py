@@ -223,16 +223,23 @@ LANES_WORDS = {
     "keep": "samples kept to their lane unless they change it",
     "model": "samples as drawn",
 }
+EXITS_WORDS = {
+    "lane": "samples leaving by an arm their lane does not lead to dropped",
+    "model": "",
+}
 
 
 def loop_settings_words(d: dict) -> str:
     """The DROGON adapter's loop settings of a suite (``predictor_settings["drogon"]``) in
-    words; a suite run before ``lanes`` existed drew its samples as the model did."""
-    lanes = d.get("lanes", "model")
-    return (
-        f"standing agents {STANDING_WORDS.get(d['standing'], d['standing'])}, "
-        f"{LANES_WORDS.get(lanes, lanes)}"
-    )
+    words; a suite run before ``lanes`` or ``exits`` existed drew its samples as the model
+    did."""
+    lanes, exits = d.get("lanes", "model"), d.get("exits", "model")
+    words = [
+        f"standing agents {STANDING_WORDS.get(d['standing'], d['standing'])}",
+        LANES_WORDS.get(lanes, lanes),
+        EXITS_WORDS.get(exits, exits),
+    ]
+    return ", ".join(w for w in words if w)
 
 
 @renderer("headline", HELDOUT_FILE, "closed_loop_suite.json")
@@ -739,11 +746,22 @@ def closed_loop_standing() -> str:
     suite = load("closed_loop_suite.json")
     keys = ("episodes", "seed", "replan_hz", "num_samples", "horizon_steps", "env", "scenarios")
     ps = suite["config"]["planner_settings"]["prediction"]
-    for f in STANDING_RUNS:
+    for f, standing in zip(STANDING_RUNS, ("const-vel", "model", "snap"), strict=True):
         other = load(f)
         same = all(suite["config"][k] == other["config"][k] for k in keys)
         if not same or ps != other["config"]["planner_settings"]["prediction"]:
             raise ValueError(f"{f} ran other episodes or settings than the suite")
+        drove = other["config"].get("predictor_settings", {}).get("drogon")
+        label = (1.0, "model", standing, "model")  # what the row's label says it drove with
+        if drove is not None and label != (
+            drove["latent_scale"],
+            drove["lanes"],
+            drove["standing"],
+            drove.get("exits", "model"),
+        ):
+            raise ValueError(
+                f"{f}: its row is labelled latent scale 1, samples as drawn, standing={standing!r}"
+            )
     pick = {r["predictor"]: r for r in suite["table"] if r["planner"] == "prediction"}
     latent1, model, snap = (load(f)["table"][0] for f in STANDING_RUNS)
     d = suite["config"]["predictor_settings"]["drogon"]  # what the suite's row drove with
@@ -806,6 +824,30 @@ def closed_loop_lanes_pick() -> str:
     """``drogon-sim compare`` of DROGON's ``lanes`` setting in the loop on the tuning seeds."""
     arms = 'A = DROGON with `lanes="model"`, B = with `lanes="keep"`'
     return paired_table("closed_loop_lanes_pick.json", arms, ", not the suite's")
+
+
+@renderer("closed_loop_exits_pick", "closed_loop_exits_pick.json")
+def closed_loop_exits_pick() -> str:
+    """``drogon-sim compare`` of DROGON's ``exits`` setting in the loop on the tuning seeds."""
+    arms = 'A = DROGON with `exits="model"`, B = with `exits="lane"`'
+    return paired_table("closed_loop_exits_pick.json", arms, ", not the suite's")
+
+
+@renderer("closed_loop_turn_pick", "closed_loop_turn_pick.json", "closed_loop_turn_pick_cv.json")
+def closed_loop_turn_pick() -> str:
+    """``drogon-sim compare`` of the planner's agent turning radius on the tuning seeds,
+    with DROGON's predictions and with Const-Vel's."""
+    out = []
+    for name, who in (
+        ("closed_loop_turn_pick.json", "DROGON"),
+        ("closed_loop_turn_pick_cv.json", "Const-Vel"),
+    ):
+        arms = (
+            f"{who}'s predictions. A = the planner with `agent_turn_radius_m=0` (each body "
+            "faces each step's direction of travel), B = with `agent_turn_radius_m=4`"
+        )
+        out.append(f"**{who}**\n\n" + paired_table(name, arms, ", not the suite's"))
+    return "\n\n".join(out)
 
 
 @renderer("closed_loop_paired", "closed_loop_paired.json")

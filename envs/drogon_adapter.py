@@ -37,6 +37,16 @@ vehicle on a lane before the junction that stays in its lane is moved onto the l
 centre line at the same arc length, up to where it leaves the lane (into the junction),
 and keeps that shift after (:func:`envs.road.keep_to_lane`); a sample that leaves the
 lane sideways (a lane change) is kept as the model drew it.
+**Exits.** The model does not see which way each lane leads (its map is the drivable
+area), and gives a car in a lane that only goes straight on or left samples that turn
+right, across the lane beside it. ``exits="lane"`` gives weight 0 to the samples of a vehicle
+on a lane before the junction that keep to the lane up to its end and then leave by an
+arm none of the lane's connections leads to (:func:`envs.road.sample_exits`; samples that
+change lanes are not judged), and shares the agent's weight among its other samples; an
+agent all of whose judged samples leave that way keeps its samples as drawn. The
+intention distribution stays the model's. Tried on suite seeds 1 and 2, it did not show
+that it costs no collision, so ``model`` (the samples as drawn) is the default
+(``docs/results.md``).
 **Sampling spread.** In the loop the adapter draws DROGON's latent from ``N(0, s^2 I)``
 with ``s = latent_scale`` = :data:`LOOP_LATENT_SCALE` (0.5) rather than the prior
 ``N(0, I)`` (s = 1, the paper's and ``drogon-sim evaluate``'s default): the samples of
@@ -79,6 +89,11 @@ LANES = ("model", "keep")
 """What :class:`DrogonEnvPredictor` does with the model's samples of a vehicle on a lane
 before the junction: keeps them (``model``), or removes their drift within the lane
 (``keep``: :func:`envs.road.keep_to_lane`; samples that change lanes are kept)."""
+
+EXITS = ("model", "lane")
+"""What :class:`DrogonEnvPredictor` does with the samples of a vehicle on a lane that leave
+the junction by an arm its lane does not lead to: keeps them (``model``), or gives them
+weight 0 (``lane``; see the module docstring)."""
 
 LANE_KEEP_CLASSES = frozenset(
     map(
@@ -175,12 +190,15 @@ class DrogonEnvPredictor:
             least this far from where the agent stands is a start and is kept.
         lanes: one of :data:`LANES` (see the module docstring): ``keep`` removes the
             drift within their lane from the samples of vehicles on a lane.
+        exits: one of :data:`EXITS` (see the module docstring): ``lane`` gives weight 0
+            to the samples of a vehicle on a lane that leave by an arm its lane does not
+            lead to.
         goal_temperature, latent_scale: DROGON's sampling settings
             (:class:`drogon.predictor.DrogonPredictor`; 1 = the paper's); the
             latent scale defaults to :data:`LOOP_LATENT_SCALE` (see the module docstring).
 
     Raises:
-        ValueError: an unknown ``bev``, ``outside_grid``, ``standing`` or ``lanes`` (the message
+        ValueError: an unknown ``bev``, ``outside_grid``, ``standing``, ``lanes`` or ``exits`` (the message
             lists the known ones), a negative ``grid_margin_m`` or a
             ``standing_drift_m`` that is not positive.
         CheckpointMismatch: at the first prediction in an env whose BEV settings the
@@ -201,6 +219,7 @@ class DrogonEnvPredictor:
         standing: str = "const-vel",
         standing_drift_m: float = 2.0,
         lanes: str = "keep",
+        exits: str = "model",
         goal_temperature: float = 1.0,
         latent_scale: float = LOOP_LATENT_SCALE,
     ) -> None:
@@ -214,6 +233,9 @@ class DrogonEnvPredictor:
         if lanes not in LANES:
             raise ValueError(f"unknown lanes {lanes!r}; known: {list(LANES)}")
         self.lanes = lanes
+        if exits not in EXITS:
+            raise ValueError(f"unknown exits {exits!r}; known: {list(EXITS)}")
+        self.exits = exits
         if not grid_margin_m >= 0.0:
             raise ValueError(f"grid_margin_m={grid_margin_m!r}: expected a distance >= 0")
         if not 0.0 < standing_drift_m < float("inf"):
@@ -301,6 +323,8 @@ class DrogonEnvPredictor:
             leaves &= cv.valid
         if self.lanes == "keep":  # the agents handed over keep Const-Vel's future
             model = self.keep_lanes(env, model, skip=leaves)
+        if self.exits == "lane":
+            model = self.lane_exits(env, model, skip=leaves)
         if self.outside_grid == "model" and self.standing == "model":
             return model
         snap = np.zeros(len(ids), bool)
@@ -316,20 +340,15 @@ class DrogonEnvPredictor:
         return WorldPrediction(ids, xy, weights, model.intention, valid, now)
 
     @staticmethod
-    def keep_lanes(env, pred: WorldPrediction, skip: np.ndarray | None = None) -> WorldPrediction:
-        """``pred`` with the drift within their lane removed from the samples of the
-        vehicles that drive along a lane (not in the junction) in its direction: the
-        vehicles of :data:`LANE_KEEP_CLASSES` on a normal edge, within the lane of it
-        nearest to them, heading within :data:`LANE_KEEP_MAX_ANGLE_RAD` of it
-        (:func:`envs.road.keep_to_lane`; the env's ``agents`` and ``road``; an env
-        without them gets ``pred`` back). Rows where ``skip`` is True are left alone."""
-        from envs.road import keep_to_lane
-
+    def _lanes_of(env, pred: WorldPrediction, skip: np.ndarray | None):
+        """``(row j of pred, agent row i, lane, lane path, lateral offset now)`` of each
+        valid, unskipped vehicle of :data:`LANE_KEEP_CLASSES` on a normal edge, within the
+        lane of it nearest to it, heading within :data:`LANE_KEEP_MAX_ANGLE_RAD` of it;
+        nothing for an env without ``agents`` and ``road``."""
         ag, road = getattr(env, "agents", None), getattr(env, "road", None)
-        if ag is None or road is None:  # an env without a road map: nothing to keep to
-            return pred
+        if ag is None or road is None:  # an env without a road map
+            return
         row = {v: i for i, v in enumerate(ag.ids)}
-        xy = None
         for j, vid in enumerate(pred.agent_ids):
             i = row.get(vid)
             if (
@@ -359,13 +378,63 @@ class DrogonEnvPredictor:
             dh = float(path.heading_at(s0)) - float(ag.yaw_rad[i])
             if abs(np.arctan2(np.sin(dh), np.cos(dh))) > LANE_KEEP_MAX_ANGLE_RAD:
                 continue
+            yield j, i, ln, path, lat0
+
+    @staticmethod
+    def keep_lanes(env, pred: WorldPrediction, skip: np.ndarray | None = None) -> WorldPrediction:
+        """``pred`` with the drift within their lane removed from the samples of the
+        vehicles that drive along a lane (not in the junction) in its direction: the
+        vehicles of :data:`LANE_KEEP_CLASSES` on a normal edge, within the lane of it
+        nearest to them, heading within :data:`LANE_KEEP_MAX_ANGLE_RAD` of it
+        (:func:`envs.road.keep_to_lane`; the env's ``agents`` and ``road``; an env
+        without them gets ``pred`` back). Rows where ``skip`` is True are left alone."""
+        from envs.road import keep_to_lane
+
+        xy = None
+        for j, i, ln, path, _ in DrogonEnvPredictor._lanes_of(env, pred, skip):
             if xy is None:
                 xy = pred.xy_m.copy()
-            xy[j] = keep_to_lane(path, ln.width_m, pred.xy_m[j], pos).astype(xy.dtype)
+            xy[j] = keep_to_lane(path, ln.width_m, pred.xy_m[j], env.agents.xy_m[i]).astype(
+                xy.dtype
+            )
         if xy is None:
             return pred
         return WorldPrediction(
             pred.agent_ids, xy, pred.weights, pred.intention, pred.valid, pred.time_s
+        )
+
+    @staticmethod
+    def lane_exits(env, pred: WorldPrediction, skip: np.ndarray | None = None) -> WorldPrediction:
+        """``pred`` with weight 0 on the samples of the vehicles on a lane (those of
+        :meth:`keep_lanes`) that keep to it up to its end and then leave the junction by
+        an arm none of the lane's connections leads to (:func:`envs.road.sample_exits`);
+        the agent's other samples share its weight (in their proportions). An agent whose
+        judged samples all leave that way, or whose lane leads to no arm, is left alone,
+        and so are rows where ``skip`` is True. The intentions are unchanged."""
+        from envs.road import sample_exits
+
+        weights = None
+        connections = getattr(getattr(env, "road", None), "connections_from_edge", None)
+        if connections is None:  # a road map without the net's connections
+            return pred
+        for j, _, ln, path, _ in DrogonEnvPredictor._lanes_of(env, pred, skip):
+            conns = connections(ln.id.rsplit("_", 1)[0])
+            allowed = {c.exit_arm for c in conns if c.from_lane == ln.id and c.exit_arm >= 1}
+            if not allowed:
+                continue
+            arms = sample_exits(path, ln.width_m, conns, pred.xy_m[j])
+            bad = (arms >= 1) & ~np.isin(arms, list(allowed))
+            w = pred.weights[j].astype(np.float64)
+            kept = float(w[~bad].sum())
+            if not bad.any() or kept <= 0.0:
+                continue
+            if weights is None:
+                weights = pred.weights.copy()
+            weights[j] = np.where(bad, 0.0, w * (float(w.sum()) / kept)).astype(weights.dtype)
+        if weights is None:
+            return pred
+        return WorldPrediction(
+            pred.agent_ids, pred.xy_m, weights, pred.intention, pred.valid, pred.time_s
         )
 
     @staticmethod

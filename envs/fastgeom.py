@@ -334,16 +334,32 @@ def speed_profiles(
 
 
 @numba.njit(cache=True, inline="always")
-def _travel_dirs(fut, pos0, h0, i, k, out):  # pragma: no cover - compiled
-    """``out[t]``: the unit direction of travel of agent i's sample k from step t-1 (its
-    centre now for t = 0) to step t; its heading now ``h0[i]`` while it barely moves."""
+def _travel_dirs(fut, pos0, h0, turn_r, i, k, out):  # pragma: no cover - compiled
+    """``out[t]``: the unit heading of agent i's body at step t of its sample k
+    (:func:`envs.planners._travel_dirs`): with ``turn_r[i]`` 0 its direction of travel
+    from step t-1 (its centre now for t = 0) to step t, its heading now ``h0[i]`` while
+    it barely moves; with a radius ``R > 0`` the heading so far (from ``h0[i]``) turned
+    towards that direction by at most ``|step| / R``, kept while it barely moves."""
     px, py = pos0[i, 0], pos0[i, 1]
+    hx, hy = h0[i, 0], h0[i, 1]
+    r = turn_r[i]
     for t in range(fut.shape[2]):
         fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
         dx, dy = fx - px, fy - py
         nrm = math.sqrt(dx * dx + dy * dy)
         if nrm > 0.05:
-            out[t, 0], out[t, 1] = dx / max(nrm, 1e-9), dy / max(nrm, 1e-9)
+            ux, uy = dx / max(nrm, 1e-9), dy / max(nrm, 1e-9)
+            if r > 0.0:
+                ang = math.atan2(hx * uy - hy * ux, hx * ux + hy * uy)
+                lim = nrm / r
+                a = min(max(ang, -lim), lim)
+                ca, sa = math.cos(a), math.sin(a)
+                hx, hy = ca * hx - sa * hy, sa * hx + ca * hy
+                out[t, 0], out[t, 1] = hx, hy
+            else:
+                out[t, 0], out[t, 1] = ux, uy
+        elif r > 0.0:
+            out[t, 0], out[t, 1] = hx, hy
         else:
             out[t, 0], out[t, 1] = h0[i, 0], h0[i, 1]
         px, py = fx, fy
@@ -351,7 +367,7 @@ def _travel_dirs(fut, pos0, h0, i, k, out):  # pragma: no cover - compiled
 
 @numba.njit(cache=True)
 def _disc_hits(
-    e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon
+    e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon, turn_r
 ):  # pragma: no cover
     c_n, t_n = e_xy.shape[0], e_xy.shape[1]
     n, k_n = fut.shape[0], fut.shape[1]
@@ -376,7 +392,7 @@ def _disc_hits(
         reach2 = reach * reach
         for k in range(k_n):
             # the agent's three discs along its direction of travel at every step
-            _travel_dirs(fut, pos0, h0, i, k, a_dir)
+            _travel_dirs(fut, pos0, h0, turn_r, i, k, a_dir)
             for t in range(t_n):
                 fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
                 for j in range(3):
@@ -417,6 +433,7 @@ def disc_hits(
     a_r_m: np.ndarray,
     margin_m: np.ndarray,
     soon_steps: int,
+    turn_radius_m: np.ndarray | float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Compiled :func:`envs.planners.disc_hits` (same arguments and result).
 
@@ -437,6 +454,7 @@ def disc_hits(
         np.ascontiguousarray(a_r_m, f).reshape(-1),
         np.ascontiguousarray(np.broadcast_to(margin_m, np.shape(a_r_m)), f).reshape(-1),
         int(soon_steps),
+        np.ascontiguousarray(np.broadcast_to(turn_radius_m, np.shape(a_r_m)), f).reshape(-1),
     )
 
 
@@ -480,7 +498,7 @@ def _box_gap2(ax, ay, aux, auy, ahl, ahw, bx, by, bux, buy, bhl, bhw):  # pragma
 
 @numba.njit(cache=True)
 def _box_hits(
-    e_xy, e_dir, e_hl, e_hw, fut, pos0, h0, a_hl, a_hw, margin, soon
+    e_xy, e_dir, e_hl, e_hw, fut, pos0, h0, a_hl, a_hw, margin, soon, turn_r
 ):  # pragma: no cover - compiled
     c_n, t_n = e_xy.shape[0], e_xy.shape[1]
     n, k_n = fut.shape[0], fut.shape[1]
@@ -495,7 +513,7 @@ def _box_hits(
         reach = margin[i] + e_diag + math.hypot(a_hl[i], a_hw[i]) + 1e-6
         reach2 = reach * reach
         for k in range(k_n):
-            _travel_dirs(fut, pos0, h0, i, k, a_dir)  # the agent's heading at every step
+            _travel_dirs(fut, pos0, h0, turn_r, i, k, a_dir)  # the agent's heading at every step
             for c in range(c_n):
                 for t in range(t_n):
                     fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
@@ -525,6 +543,7 @@ def box_hits(
     a_wid_m: np.ndarray,
     margin_m: np.ndarray,
     soon_steps: int,
+    turn_radius_m: np.ndarray | float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Compiled :func:`envs.planners.box_hits` (same arguments and result).
 
@@ -546,6 +565,7 @@ def box_hits(
         0.5 * np.ascontiguousarray(a_wid_m, f).reshape(-1),
         np.ascontiguousarray(np.broadcast_to(margin_m, np.shape(a_len_m)), f).reshape(-1),
         int(soon_steps),
+        np.ascontiguousarray(np.broadcast_to(turn_radius_m, np.shape(a_len_m)), f).reshape(-1),
     )
 
 

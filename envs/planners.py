@@ -247,6 +247,14 @@ class PredictionPlannerParams:
         max_risk: highest acceptable collision probability of a profile.
         ignore_behind_m: agents this far behind the ego's centre that drive the
             same way (followers) are not scored.
+        agent_turn_radius_m: a vehicle's body turns along its predicted path by at
+            most the distance it travels over this radius (m) per step, from its
+            heading now (:func:`_travel_dirs`): a passenger car turns on a circle of
+            about 5 m radius, and the presets' SUMO turns have radii of 5.3 m or more
+            over each turn. A kink in a predicted path (2 m heatmap cells, a sample's
+            noise) then does not swing the box about its centre, its rear across the
+            next lane. 0: each body faces each step's direction of travel. Pedestrians
+            and cyclists are not bound.
         jerk_up_mps3, jerk_down_mps3: how fast the commanded acceleration may rise
             and fall between steps (and in the candidate profiles).
         max_lat_accel_mps2, max_yaw_rate_radps: curve speed: the ego slows so that
@@ -272,6 +280,7 @@ class PredictionPlannerParams:
     safety_margin_m: float = 0.5
     max_risk: float = 0.1
     ignore_behind_m: float = 2.0
+    agent_turn_radius_m: float = 4.0
     jerk_up_mps3: float = 3.5
     jerk_down_mps3: float = 3.5
     max_lat_accel_mps2: float = 3.0
@@ -288,6 +297,10 @@ class PredictionPlannerParams:
     def __post_init__(self) -> None:
         if self.body not in BODY_MODELS:
             raise ValueError(f"unknown body model {self.body!r}; known: {list(BODY_MODELS)}")
+        if not self.agent_turn_radius_m >= 0.0:
+            raise ValueError(
+                f"agent_turn_radius_m={self.agent_turn_radius_m}: expected >= 0 (0: unbounded)"
+            )
 
 
 BODY_MODELS = ("boxes", "discs")
@@ -355,6 +368,7 @@ def disc_hits(
     a_r_m: np.ndarray,
     margin_m: np.ndarray | float,
     soon_steps: int,
+    turn_radius_m: np.ndarray | float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which candidate profiles conflict with which predicted samples (NumPy
     reference of :func:`envs.fastgeom.disc_hits`).
@@ -371,12 +385,14 @@ def disc_hits(
         a_len_m, a_r_m: ``(n,)`` agent lengths and disc radii.
         margin_m: ``(n,)`` (or one) clearance per agent, m.
         soon_steps: steps counted as "soon".
+        turn_radius_m: ``(n,)`` (or one) turning radius per agent, m, that bounds how
+            fast its body turns along its future (:func:`_travel_dirs`; 0: unbounded).
 
     Returns:
         ``(C, n, K)`` bool conflicts at any step, and ``(C, n, K)`` bool conflicts
         whose first step is before ``soon_steps``.
     """
-    f_dir = _travel_dirs(fut, pos0, h0)  # (n, K, T, 2)
+    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m)  # (n, K, T, 2)
     a_off = _disc_offsets(a_len_m)  # (n, 3)
     a_disc = (
         fut[..., None, :] + a_off[:, None, None, :, None] * f_dir[..., None, :]
@@ -392,13 +408,41 @@ def disc_hits(
     return _hits_and_soon(hit_t, soon_steps)
 
 
-def _travel_dirs(fut: np.ndarray, pos0: np.ndarray, h0: np.ndarray) -> np.ndarray:
-    """``(n, K, T, 2)`` unit directions of travel of predicted futures (step to step;
-    the heading now ``h0`` while an agent barely moves)."""
-    k = fut.shape[1]
+def _travel_dirs(
+    fut: np.ndarray, pos0: np.ndarray, h0: np.ndarray, turn_radius_m: np.ndarray | float = 0.0
+) -> np.ndarray:
+    """``(n, K, T, 2)`` unit headings of the bodies of predicted futures.
+
+    With ``turn_radius_m`` 0 (per agent, or one for all) a body faces its direction of
+    travel from step to step, and its heading now ``h0`` while it barely moves. With a
+    radius ``R > 0`` the heading starts at ``h0`` and turns towards each step's direction
+    of travel by at most ``|step| / R`` (a vehicle's body cannot turn on a tighter circle
+    than its turning radius); while the agent barely moves it keeps its heading. A kink
+    in a predicted path (heatmap cells, a sample's noise) then no longer swings the box
+    about its centre, its rear across the next lane.
+    """
+    n, k, t = fut.shape[:3]
     step = np.diff(np.concatenate([np.repeat(pos0[:, None, None], k, 1), fut], axis=2), axis=2)
     norm = np.linalg.norm(step, axis=-1, keepdims=True)
-    return np.where(norm > 0.05, step / np.maximum(norm, 1e-9), h0[:, None, None])
+    moving = norm > 0.05
+    raw = np.where(moving, step / np.maximum(norm, 1e-9), h0[:, None, None])
+    r = np.broadcast_to(np.asarray(turn_radius_m, np.float64), (n,))
+    if not np.any(r > 0.0):
+        return raw
+    out = raw.copy()
+    bound = r[:, None] > 0.0  # (n, 1)
+    h = np.broadcast_to(h0[:, None], (n, k, 2)).astype(np.float64)  # heading so far
+    for i in range(t):
+        u = raw[:, :, i]
+        ang = np.arctan2(h[..., 0] * u[..., 1] - h[..., 1] * u[..., 0], (h * u).sum(-1))
+        lim = norm[:, :, i, 0] / np.where(bound, r[:, None], 1.0)
+        a = np.clip(ang, -lim, lim)
+        ca, sa = np.cos(a), np.sin(a)
+        turned = np.stack([ca * h[..., 0] - sa * h[..., 1], sa * h[..., 0] + ca * h[..., 1]], -1)
+        mv = moving[:, :, i, 0]
+        h = np.where((mv & bound)[..., None], turned, np.where(bound[..., None], h, u))
+        out[:, :, i] = np.where(bound[..., None], h, u)
+    return out
 
 
 def box_hits(
@@ -413,6 +457,7 @@ def box_hits(
     a_wid_m: np.ndarray,
     margin_m: np.ndarray | float,
     soon_steps: int,
+    turn_radius_m: np.ndarray | float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which candidate profiles conflict with which predicted samples, the bodies as
     oriented boxes (NumPy reference of :func:`envs.fastgeom.box_hits`).
@@ -430,11 +475,13 @@ def box_hits(
         a_len_m, a_wid_m: ``(n,)`` agent lengths and widths.
         margin_m: ``(n,)`` (or one) clearance per agent, m.
         soon_steps: steps counted as "soon".
+        turn_radius_m: ``(n,)`` (or one) turning radius per agent, m, that bounds how
+            fast its body turns along its future (:func:`_travel_dirs`; 0: unbounded).
 
     Returns:
         as :func:`disc_hits`.
     """
-    f_dir = _travel_dirs(fut, pos0, h0)[None]  # (1, n, K, T, 2)
+    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m)[None]  # (1, n, K, T, 2)
     a_hl = 0.5 * np.asarray(a_len_m, np.float64)[None, :, None, None]
     a_hw = 0.5 * np.asarray(a_wid_m, np.float64)[None, :, None, None]
     ex, ey = e_xy[:, None, None, :, 0], e_xy[:, None, None, :, 1]  # (C, 1, 1, T)
@@ -634,8 +681,12 @@ class PredictionAwarePlanner(Planner):
        of travel): whether the agent's body comes within ``safety_margin_m`` of
        the ego's at the same time step. Bodies are their ``L x W`` rectangles and
        the margin a true distance between them (``body="boxes"``, the default),
-       or three discs each (``body="discs"``). An agent already nearer than the
-       margin is scored with its gap now, less 0.1 m, as its margin. A profile's
+       or three discs each (``body="discs"``). An agent's body faces its direction
+       of travel, a vehicle's turning towards it by at most the distance travelled
+       over ``agent_turn_radius_m`` per step (from its heading now), so a kink in a
+       predicted path does not swing its rear across the next lane. An agent
+       already nearer than the margin is scored with its gap now, less 0.1 m, as
+       its margin. A profile's
        risk is ``1 - prod_agents (1 - sum_k w_k hit_k)``, the probability under the
        predictor's sample weights that some agent conflicts. Followers (behind, same direction) are not scored: braking for
        them would only invite a rear-end collision. Agents whose predicted
@@ -783,13 +834,15 @@ class PredictionAwarePlanner(Planner):
             return risks
         margin = np.clip(gap_now - 0.1, 0.0, 0.0 if contact else p.safety_margin_m)
         soon = int(round(p.emergency_within_s / DT_S))
+        vulnerable = obs["agents"][sel, _A["vulnerable"]] > 0.5
+        turn_r = np.where(vulnerable, 0.0, p.agent_turn_radius_m)  # (n,)
         if p.body == "boxes":  # (C, n, K) each; = box_hits, compiled
             hit, hit_soon = fastgeom.box_hits(
-                e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, soon
+                e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, soon, turn_r
             )
         else:  # = disc_hits, compiled
             hit, hit_soon = fastgeom.disc_hits(
-                e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon
+                e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon, turn_r
             )
         for h, out in ((hit, risks), (hit_soon, soon_risks)):
             p_agent = np.clip(np.einsum("nk,cnk->cn", w, h.astype(np.float64)), 0.0, 1.0)

@@ -190,6 +190,71 @@ def keep_to_lane(
     return out
 
 
+EXIT_MIN_POINTS = 3
+""":func:`sample_exits` judges a sample by at least this many of its points past its lane's end."""
+
+
+def sample_exits(
+    path: LanePath,
+    width_m: float,
+    connections: tuple[Connection, ...],
+    samples_xy_m: np.ndarray,
+) -> np.ndarray:
+    """The arm by which each predicted sample of an agent on the lane ``path`` leaves the
+    junction: the exit of the connection (of any lane of its edge) whose path its points
+    past the lane's end keep nearest to on average.
+
+    A sample that leaves the lane sideways before its end (a lane change, as
+    :func:`keep_to_lane` tells it), or has fewer than :data:`EXIT_MIN_POINTS` points past
+    the end, is not judged.
+
+    Args:
+        path, width_m: the agent's lane; connections: every connection from the lanes
+            of its edge (:meth:`RoadMap.connections_from_edge`).
+        samples_xy_m: ``(K, T, 2)`` world-frame samples.
+
+    Returns:
+        ``(K,)`` int exit arm zones; -1 where not judged.
+    """
+    xy = np.asarray(samples_xy_m, np.float64)
+    out = np.full(xy.shape[0], -1, np.int64)
+    if not connections:
+        return out
+    s, lat = path.project(xy)  # (K, T)
+    on = s < path.length_m - 1e-6
+    sideways = (on & (np.abs(lat) >= 0.5 * width_m)).any(axis=1)
+    past = ~on  # (K, T)
+    judged = ~sideways & (past.sum(axis=1) >= EXIT_MIN_POINTS)
+    if not judged.any():
+        return out
+    dist = np.stack([np.abs(c.path.project(xy)[1]) for c in connections])  # (C, K, T)
+    mean = (dist * past[None]).sum(axis=2) / np.maximum(past.sum(axis=1), 1)[None]  # (C, K)
+    arms = np.array([c.exit_arm for c in connections])
+    out[judged] = arms[np.argmin(mean, axis=0)][judged]
+    return out
+
+
+CONNECTION_TAIL_M = 20.0
+"""How far onto its outgoing lane the path of a :class:`Connection` runs (m)."""
+
+
+@dataclass(frozen=True)
+class Connection:
+    """One way through the junction from a lane.
+
+    Attributes:
+        from_lane, to_lane: the normal lanes it joins.
+        exit_arm: the arm zone of ``to_lane``'s edge (-1 for an edge of no arm).
+        path: along its internal lanes and the first :data:`CONNECTION_TAIL_M` of
+            ``to_lane``.
+    """
+
+    from_lane: str
+    to_lane: str
+    exit_arm: int
+    path: LanePath
+
+
 # ---------------------------------------------------------------------- net topology
 def _lane_index(lane_id: str) -> int:
     return int(lane_id.rsplit("_", 1)[1])
@@ -257,6 +322,7 @@ class RoadMap:
         self._lane_shape: dict[str, np.ndarray] = {}
         self._lane_width: dict[str, float] = {}
         self._lane_paths: dict[str, LanePath] = {}
+        self._edge_conns: dict[str, tuple[Connection, ...]] = {}
         for e in self.net.edges.values():
             for ln in e.lanes:
                 self._lane_shape[ln.id] = ln.shape_xy_m
@@ -398,6 +464,44 @@ class RoadMap:
 
     def lane_width_m(self, lane_id: str) -> float:
         return self._lane_width.get(lane_id, 3.2)
+
+    def connections_from_edge(self, edge_id: str) -> tuple[Connection, ...]:
+        """Every :class:`Connection` from a lane of ``edge_id`` that a vehicle can drive
+        (along internal lanes onto a normal lane), cached; ``()`` for an unknown edge."""
+        if edge_id in self._edge_conns:
+            return self._edge_conns[edge_id]
+        edge = self.net.edges.get(edge_id)
+        out: list[Connection] = []
+        for ln in edge.lanes if edge is not None else ():
+            for c in self._conns.get(ln.id, ()):
+                via, pts, seen = (
+                    c.via_lane,
+                    [self._lane_shape.get(ln.id, np.zeros((0, 2)))[-1:]],
+                    set(),
+                )
+                to_lane = c.to_lane
+                while via and via not in seen and via in self._lane_shape:  # the internal lanes
+                    seen.add(via)
+                    pts.append(self._lane_shape[via])
+                    nxt = self._conns.get(via, ())
+                    via, to_lane = (nxt[0].via_lane, nxt[0].to_lane) if nxt else ("", to_lane)
+                if to_lane.startswith(":") or to_lane not in self._lane_shape:
+                    continue
+                tail = self.lane_path(to_lane)
+                if tail is None:
+                    continue
+                end = min(tail.length_m, CONNECTION_TAIL_M)
+                pts.append(tail.point_at(np.append(tail.s_m[tail.s_m < end], end)))
+                to_edge = to_lane.rsplit("_", 1)[0]
+                if not (to_edge in self.net.edges and self.net.edges[to_edge].allows_cars()):
+                    continue
+                try:
+                    path = LanePath.from_points(np.concatenate(pts, axis=0), (ln.id, to_lane))
+                except RoadError:
+                    continue
+                out.append(Connection(ln.id, to_lane, self.zones.arm_of_edge(to_edge), path))
+        self._edge_conns[edge_id] = tuple(out)
+        return self._edge_conns[edge_id]
 
     def lane_heading_rad(self, lane_id: str, xy_m: np.ndarray) -> float | None:
         """Direction (rad, CCW from +x) of lane ``lane_id`` at the point nearest to

@@ -280,3 +280,66 @@ def test_lanes_keep_moves_only_in_lane_samples_of_vehicles_on_a_lane(tiny_config
 def test_an_unknown_lanes_setting_is_named(tiny_config):
     with pytest.raises(ValueError, match=r"unknown lanes 'snap'; known: \['model', 'keep'\]"):
         _tiny_predictor(tiny_config, lanes="snap")
+
+
+def _exits_env(scene):
+    """``_lane_env`` whose lane "e_0" ends at x = 20 and leads straight on only (arm 3),
+    while a lane beside it turns right (arm 4)."""
+    from envs.road import Connection, LanePath
+
+    env = _lane_env(scene)
+    lane = LanePath.from_points(np.array([[-100.0, -3.0], [20.0, -3.0]]), ("e_0",))
+    env.road.lane_path = lambda lid: lane if lid == "e_0" else None
+    conns = (
+        Connection("e_0", "s_0", 3, LanePath.from_points(np.array([[20.0, -3.0], [60.0, -3.0]]))),
+        Connection(
+            "e_1",
+            "r_1",
+            4,
+            LanePath.from_points(np.array([[20.0, -3.0], [26.0, -9.0], [26.0, -50.0]])),
+        ),
+    )
+    env.road.connections_from_edge = lambda edge: conns if edge == "e" else ()
+    return env
+
+
+def _prediction(ids, xy, weights):
+    from envs.prediction import WorldPrediction
+
+    n = len(ids)
+    return WorldPrediction(
+        tuple(ids), np.asarray(xy, np.float32), np.asarray(weights, np.float32),
+        np.full((n, 5), 0.2, np.float32), np.ones(n, bool), 0.0,
+    )  # fmt: skip
+
+
+def test_lane_exits_drop_the_samples_that_leave_by_an_arm_the_lane_does_not_lead_to(scene):
+    from envs.drogon_adapter import DrogonEnvPredictor
+
+    env = _exits_env(scene)  # "a" at (13.8, -3) on lane e_0, driving +x
+    t = np.arange(1, 41) * 0.1
+    x = 13.8 + 6.0 * t
+    on = np.stack([x, -3.0 + 0.0 * t], -1)  # straight on: its lane leads there
+    right = np.stack([np.minimum(x, 26.0), np.where(x > 20.0, -3.0 - (x - 20.0), -3.0)], -1)
+    b = np.zeros((4, 40, 2))  # "b" is off any lane: left alone
+    xy = np.stack([np.stack([on, right, right, on]), b])
+    w = np.array([[0.1, 0.3, 0.2, 0.4], [0.25] * 4])
+    pred = _prediction(("a", "b"), xy, w)
+    out = DrogonEnvPredictor.lane_exits(env, pred)
+    np.testing.assert_allclose(out.weights[0], [0.2, 0.0, 0.0, 0.8], atol=1e-6)  # 0.1 : 0.4
+    np.testing.assert_array_equal(out.weights[1], pred.weights[1])
+    np.testing.assert_array_equal(out.xy_m, pred.xy_m)
+    np.testing.assert_array_equal(out.intention, pred.intention)
+    # skipped rows, an agent with only such samples, and a road without connections: unchanged
+    np.testing.assert_array_equal(
+        DrogonEnvPredictor.lane_exits(env, pred, skip=np.array([True, False])).weights, pred.weights
+    )
+    only = _prediction(("a",), np.stack([right, right])[None], [[0.5, 0.5]])
+    np.testing.assert_array_equal(DrogonEnvPredictor.lane_exits(env, only).weights, only.weights)
+    del env.road.connections_from_edge
+    assert DrogonEnvPredictor.lane_exits(env, pred) is pred
+
+
+def test_an_unknown_exits_setting_is_named(tiny_config):
+    with pytest.raises(ValueError, match=r"unknown exits 'any'; known: \['model', 'lane'\]"):
+        _tiny_predictor(tiny_config, exits="any")

@@ -242,7 +242,8 @@ def test_disc_hits_equal_reference_near_the_limit():
         pos0 = fut[:, 0, 0] - rng.normal(0, 0.5, (n, 2))
         h = rng.uniform(-math.pi, math.pi, n)
         h0 = np.stack([np.cos(h), np.sin(h)], -1).astype(np.float32).astype(np.float64)
-        args = (e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, 5)
+        turn_r = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(2.0, 10.0, n))
+        args = (e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, 5, turn_r)
         got, want = fastgeom.disc_hits(*args), disc_hits(*args)
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
@@ -273,7 +274,8 @@ def test_box_hits_and_gaps_equal_reference_near_the_limit():
         pos0[0] = fut[0, 0, 0]
         h = rng.uniform(-math.pi, math.pi, n)
         h0 = np.stack([np.cos(h), np.sin(h)], -1).astype(np.float32).astype(np.float64)
-        args = (e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, 5)
+        turn_r = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(2.0, 10.0, n))
+        args = (e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, 5, turn_r)
         got, want = fastgeom.box_hits(*args), box_hits(*args)
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
@@ -391,3 +393,71 @@ def test_compiled_binary_searches_equal_searchsorted():
     for q in (-1.0, 0.0, 0.5, 1.0, 2.5, 3.0, 4.0, 9.0):
         assert fastgeom._search_right(a, q) == np.searchsorted(a, q, side="right")
         assert fastgeom._search_left(a, q) == np.searchsorted(a, q, side="left")
+
+
+def _kinked_sample(kink_deg: float = 30.0, t: int = 20, step_m: float = 0.45) -> np.ndarray:
+    """``(1, 1, t, 2)``: straight along +x at ``step_m`` per step from the origin, then
+    from step 10 on at ``kink_deg`` to the right."""
+    d = np.tile([1.0, 0.0], (t, 1))
+    d[10:] = [math.cos(math.radians(-kink_deg)), math.sin(math.radians(-kink_deg))]
+    return np.cumsum(step_m * d, axis=0)[None, None]
+
+
+@pytest.mark.parametrize("impl", ["reference", "compiled"])
+def test_turn_radius_bounds_how_fast_a_body_turns(impl):
+    """A body on a path it can drive (a circle wider than its turning radius) faces its
+    direction of travel; at a kink it turns by at most |step| / R per step."""
+    from envs.planners import _travel_dirs
+
+    def dirs(fut, pos0, h0, r):
+        if impl == "reference":
+            return _travel_dirs(fut, pos0, h0, r)
+        out = np.empty((fut.shape[2], 2))
+        fastgeom._travel_dirs(fut, pos0, h0, np.array([float(r)]), 0, 0, out)
+        return out[None, None]
+
+    rad, step = 6.0, 0.45
+    th = np.arange(1, 21) * step / rad  # a left circle of 6 m radius from the origin, heading +x
+    circle = np.stack([rad * np.sin(th), rad * (1.0 - np.cos(th))], -1)[None, None]
+    pos0, h0 = np.zeros((1, 2)), np.array([[1.0, 0.0]])
+    np.testing.assert_allclose(dirs(circle, pos0, h0, 4.0), dirs(circle, pos0, h0, 0.0), atol=1e-12)
+
+    kinked = _kinked_sample()
+    free, bound = dirs(kinked, pos0, h0, 0.0)[0, 0], dirs(kinked, pos0, h0, 4.0)[0, 0]
+    yaw_free, yaw = np.arctan2(free[:, 1], free[:, 0]), np.arctan2(bound[:, 1], bound[:, 0])
+    assert yaw_free[10] == pytest.approx(math.radians(-30.0))  # unbounded: turned at once
+    turn = np.abs(np.diff(np.concatenate([[0.0], yaw])))
+    assert np.all(turn <= step / 4.0 + 1e-9)
+    assert turn[10] == pytest.approx(step / 4.0)  # the bound is reached, not more
+    assert yaw[-1] == pytest.approx(math.radians(-30.0))  # and it catches up
+    np.testing.assert_allclose(np.linalg.norm(bound, axis=1), 1.0)
+
+    # standing after moving: bounded keeps its last heading, unbounded falls back to h0
+    stops = np.concatenate([kinked[:, :, :12], np.repeat(kinked[:, :, 11:12], 8, axis=2)], 2)
+    np.testing.assert_allclose(dirs(stops, pos0, h0, 4.0)[0, 0, -1], bound[11], atol=1e-12)
+    np.testing.assert_allclose(dirs(stops, pos0, h0, 0.0)[0, 0, -1], [1.0, 0.0])
+
+
+@pytest.mark.parametrize("impl", ["reference", "compiled"])
+def test_a_kinked_sample_beside_the_ego_no_longer_swings_into_it(impl):
+    """The case of the closed loop: a car in the next lane, on the ego's right, whose
+    predicted right turn kinks where it leaves its lane. Facing each step's direction,
+    its box turns 45 degrees about its centre at once and its rear corner comes within
+    the margin of the ego; with its turning radius bounded it does not."""
+    hits_fn = box_hits if impl == "reference" else fastgeom.box_hits
+    t = 20
+    e_xy = np.stack([0.45 * np.arange(1, t + 1), np.zeros(t)], -1)[None]  # ego along +x
+    e_dir = np.broadcast_to([1.0, 0.0], (1, t, 2)).copy()
+    fut = _kinked_sample(45.0) + np.array([0.0, -3.2])  # next lane, 3.2 m to the right
+    pos0, h0 = np.array([[0.0, -3.2]]), np.array([[1.0, 0.0]])
+    args = (e_xy, e_dir, 4.5, 1.8, fut, pos0, h0, np.array([4.5]), np.array([1.8]), 0.5, 10)
+    assert hits_fn(*args, 0.0)[0].all()
+    assert not hits_fn(*args, 4.0)[0].any()
+    np.testing.assert_array_equal(hits_fn(*args)[0], hits_fn(*args, 0.0)[0])  # default: unbounded
+
+
+def test_agent_turn_radius_must_not_be_negative():
+    from envs.planners import PredictionPlannerParams
+
+    with pytest.raises(ValueError, match="agent_turn_radius_m"):
+        PredictionPlannerParams(agent_turn_radius_m=-1.0)

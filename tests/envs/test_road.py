@@ -52,3 +52,53 @@ def test_project_near_equals_reference():
             lo = float(rng.uniform(-20, p.length_m + 5))
             hi = lo + float(rng.uniform(-3, 30))
             assert p.project_near(q, lo, hi) == p.project_near_reference(q, lo, hi)
+
+
+def _junction_connections():
+    """A lane along +x ending at x = 0 (lane "in_1" of edge "in"), and three connections
+    from that edge: straight on (arm 3), left (arm 2, to +y) and right (arm 4, to -y), the
+    right one from the other lane "in_0"."""
+    from envs.road import Connection
+
+    def conn(frm, to, arm, pts):
+        return Connection(frm, to, arm, LanePath.from_points(np.array(pts, float)))
+
+    lane = LanePath.from_points(np.array([[-60.0, 0.0], [0.0, 0.0]]), ("in_1",))
+    conns = (
+        conn("in_1", "s_1", 3, [[0, 0], [40, 0]]),
+        conn("in_1", "l_1", 2, [[0, 0], [8, 2], [12, 8], [12, 40]]),
+        conn("in_0", "r_0", 4, [[0, 0], [4, -2], [6, -6], [6, -40]]),
+    )
+    return lane, conns
+
+
+def test_sample_exits_follow_the_nearest_connection_past_the_lane_end():
+    from envs.road import sample_exits
+
+    lane, conns = _junction_connections()
+    t = np.arange(1, 41) * 0.1
+    x = -20.0 + 8.0 * t  # 12 m past the lane's end at 4 s
+    straight = np.stack([x, 0.1 * t], -1)
+    left = np.stack([np.minimum(x, 12.0), np.where(x > 0, 0.8 * x, 0.0)], -1)
+    right = np.stack([np.minimum(x, 6.0), np.where(x > 0, -0.9 * x, 0.0)], -1)
+    change = np.stack([x, -2.0 * t], -1)  # leaves its lane sideways before the end
+    short = np.stack([-30.0 + 4.0 * t, 0.0 * t], -1)  # never reaches the end
+    arms = sample_exits(lane, 3.2, conns, np.stack([straight, left, right, change, short]))
+    np.testing.assert_array_equal(arms, [3, 2, 4, -1, -1])
+    assert (sample_exits(lane, 3.2, (), straight[None]) == -1).all()
+
+
+def test_connections_from_edge_of_a_built_net(scenario_dir):
+    rm = road_map(scenario_dir)
+    edge = sorted(e for e in rm.net.edges if e.endswith("_in"))[0]
+    conns = rm.connections_from_edge(edge)
+    arm = rm.zones.arm_of_edge(edge)
+    assert sorted(c.exit_arm for c in conns) == sorted(set(range(1, 5)) - {arm})  # 3 ways on
+    for c in conns:
+        end = rm.lane_path(c.from_lane).xy_m[-1]
+        np.testing.assert_allclose(c.path.xy_m[0], end)  # from the lane's end ...
+        out = rm.lane_path(c.to_lane)
+        s, lat = out.project(c.path.xy_m[-1])  # ... onto its outgoing lane, 20 m along
+        assert abs(float(lat)) < 1e-6 and float(s) == pytest.approx(20.0)
+        assert rm.zones.arm_of_edge(c.to_lane.rsplit("_", 1)[0]) == c.exit_arm
+    assert rm.connections_from_edge("no-such-edge") == ()
