@@ -805,32 +805,30 @@ def paired_table(name: str, arms: str | None = None, seeds_note: str = "") -> st
     )
 
 
-@renderer("closed_loop_standing_pick", "closed_loop_standing_pick.json")
-def closed_loop_standing_pick() -> str:
-    """``drogon-sim compare`` of DROGON's ``standing`` settings on the tuning seeds."""
-    arms = 'A = DROGON with `standing="model"`, B = with `standing="const-vel"`'
-    return paired_table("closed_loop_standing_pick.json", arms, ", not the suite's")
+ADAPTER_PICKS = {
+    "standing": ('`standing="model"`', '`standing="const-vel"`'),
+    "latent": ("`latent_scale=1` (the prior)", "`latent_scale=0.5`"),
+    "lanes": ('`lanes="model"`', '`lanes="keep"`'),
+    "exits": ('`exits="model"`', '`exits="lane"`'),
+}
+"""``closed_loop_<key>_pick``: ``drogon-sim compare`` of two settings of the DROGON adapter
+in the loop on the tuning seeds (A's setting, B's setting)."""
 
 
-@renderer("closed_loop_latent_pick", "closed_loop_latent_pick.json")
-def closed_loop_latent_pick() -> str:
-    """``drogon-sim compare`` of DROGON's latent scale in the loop on the tuning seeds."""
-    arms = "A = DROGON with `latent_scale=1` (the prior), B = with `latent_scale=0.5`"
-    return paired_table("closed_loop_latent_pick.json", arms, ", not the suite's")
+def _register_adapter_pick(key: str, a: str, b: str) -> None:
+    name = f"closed_loop_{key}_pick"
+
+    def render() -> str:
+        return paired_table(
+            f"{name}.json", f"A = DROGON with {a}, B = with {b}", ", not the suite's"
+        )
+
+    render.__doc__ = f"``drogon-sim compare`` of DROGON's {key} setting on the tuning seeds."
+    renderer(name, f"{name}.json")(render)
 
 
-@renderer("closed_loop_lanes_pick", "closed_loop_lanes_pick.json")
-def closed_loop_lanes_pick() -> str:
-    """``drogon-sim compare`` of DROGON's ``lanes`` setting in the loop on the tuning seeds."""
-    arms = 'A = DROGON with `lanes="model"`, B = with `lanes="keep"`'
-    return paired_table("closed_loop_lanes_pick.json", arms, ", not the suite's")
-
-
-@renderer("closed_loop_exits_pick", "closed_loop_exits_pick.json")
-def closed_loop_exits_pick() -> str:
-    """``drogon-sim compare`` of DROGON's ``exits`` setting in the loop on the tuning seeds."""
-    arms = 'A = DROGON with `exits="model"`, B = with `exits="lane"`'
-    return paired_table("closed_loop_exits_pick.json", arms, ", not the suite's")
+for _key, (_a, _b) in ADAPTER_PICKS.items():
+    _register_adapter_pick(_key, _a, _b)
 
 
 @renderer("closed_loop_turn_pick", "closed_loop_turn_pick.json", "closed_loop_turn_pick_cv.json")
