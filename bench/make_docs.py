@@ -810,6 +810,7 @@ ADAPTER_PICKS = {
     "latent": ("`latent_scale=1` (the prior)", "`latent_scale=0.5`"),
     "lanes": ('`lanes="model"`', '`lanes="keep"`'),
     "exits": ('`exits="model"`', '`exits="lane"`'),
+    "through": ('`lanes="keep"`', '`lanes="through"`'),
 }
 """``closed_loop_<key>_pick``: ``drogon-sim compare`` of two settings of the DROGON adapter
 in the loop on the tuning seeds (A's setting, B's setting)."""

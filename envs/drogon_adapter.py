@@ -36,7 +36,12 @@ margin of the ego beside it. ``lanes="keep"`` removes that drift: each sample of
 vehicle on a lane before the junction that stays in its lane is moved onto the lane's
 centre line at the same arc length, up to where it leaves the lane (into the junction),
 and keeps that shift after (:func:`envs.road.keep_to_lane`); a sample that leaves the
-lane sideways (a lane change) is kept as the model drew it.
+lane sideways (a lane change) is kept as the model drew it. ``lanes="through"`` goes on
+through the junction: a sample that follows one of its lane's connections past the lane's
+end is moved onto that connection's path (:func:`envs.road.keep_through_junction`), and
+the samples of a vehicle inside the junction onto the connection it is on
+(:func:`envs.road.keep_in_junction`). Tried on suite seeds 1 and 2, it cost collisions
+and routes there, so ``keep`` is the default (``docs/results.md``).
 **Exits.** The model does not see which way each lane leads (its map is the drivable
 area), and gives a car in a lane that only goes straight on or left samples that turn
 right, across the lane beside it. ``exits="lane"`` gives weight 0 to the samples of a vehicle
@@ -85,10 +90,13 @@ STANDING = ("model", "snap", "const-vel")
 less than ``standing_drift_m`` set to standing (``snap``); or Const-Vel's (it stays where
 it is)."""
 
-LANES = ("model", "keep")
-"""What :class:`DrogonEnvPredictor` does with the model's samples of a vehicle on a lane
-before the junction: keeps them (``model``), or removes their drift within the lane
-(``keep``: :func:`envs.road.keep_to_lane`; samples that change lanes are kept)."""
+LANES = ("model", "keep", "through")
+"""What :class:`DrogonEnvPredictor` does with the model's samples of a vehicle on a lane:
+keeps them (``model``); removes their drift within the lane before the junction
+(``keep``: :func:`envs.road.keep_to_lane`; samples that change lanes are kept); or that,
+and on through the junction along the lane's connection each sample follows, and along
+its connection for a vehicle inside the junction (``through``:
+:func:`envs.road.keep_through_junction`, :func:`envs.road.keep_in_junction`)."""
 
 EXITS = ("model", "lane")
 """What :class:`DrogonEnvPredictor` does with the samples of a vehicle on a lane that leave
@@ -189,7 +197,8 @@ class DrogonEnvPredictor:
         standing_drift_m: ``snap``: a standing agent's sample whose end point is at
             least this far from where the agent stands is a start and is kept.
         lanes: one of :data:`LANES` (see the module docstring): ``keep`` removes the
-            drift within their lane from the samples of vehicles on a lane.
+            drift within their lane from the samples of vehicles on a lane; ``through``
+            also keeps them to their connection through the junction.
         exits: one of :data:`EXITS` (see the module docstring): ``lane`` gives weight 0
             to the samples of a vehicle on a lane that leave by an arm its lane does not
             lead to.
@@ -321,8 +330,8 @@ class DrogonEnvPredictor:
             if self.standing == "const-vel":
                 leaves |= self.stands(cv.xy_m[:, 0])
             leaves &= cv.valid
-        if self.lanes == "keep":  # the agents handed over keep Const-Vel's future
-            model = self.keep_lanes(env, model, skip=leaves)
+        if self.lanes != "model":  # the agents handed over keep Const-Vel's future
+            model = self.keep_lanes(env, model, skip=leaves, through=self.lanes == "through")
         if self.exits == "lane":
             model = self.lane_exits(env, model, skip=leaves)
         if self.outside_grid == "model" and self.standing == "model":
@@ -381,22 +390,83 @@ class DrogonEnvPredictor:
             yield j, i, ln, path, lat0
 
     @staticmethod
-    def keep_lanes(env, pred: WorldPrediction, skip: np.ndarray | None = None) -> WorldPrediction:
+    def _connections_of(env, pred: WorldPrediction, skip: np.ndarray | None):
+        """``(row j of pred, agent row i, connection, lane width)`` of each valid, unskipped
+        vehicle of :data:`LANE_KEEP_CLASSES` on an internal edge of the junction: the
+        connection along that edge (:meth:`envs.road.RoadMap.connections_via`) whose path
+        is nearest to it, within half its lane's width and its heading within
+        :data:`LANE_KEEP_MAX_ANGLE_RAD` of the path's; nothing for an env without
+        ``agents`` and a ``road`` with ``connections_via``."""
+        ag, road = getattr(env, "agents", None), getattr(env, "road", None)
+        via = getattr(road, "connections_via", None)
+        if ag is None or via is None:
+            return
+        row = {v: i for i, v in enumerate(ag.ids)}
+        for j, vid in enumerate(pred.agent_ids):
+            i = row.get(vid)
+            if (
+                i is None
+                or not pred.valid[j]
+                or (skip is not None and skip[j])
+                or int(ag.agent_class[i]) not in LANE_KEEP_CLASSES
+            ):
+                continue
+            edge_id = ag.road_ids[i]
+            edge = road.net.edges.get(edge_id)
+            if edge is None or edge.function != "internal":
+                continue
+            best = None
+            for c in via(edge_id):
+                s, lat = c.path.project(ag.xy_m[i])
+                if best is None or abs(float(lat)) < abs(best[1]):
+                    best = (c, float(lat), float(s))
+            if best is None:
+                continue
+            c, lat0, s0 = best
+            width = float(road.lane_width_m(c.from_lane))
+            if abs(lat0) >= 0.5 * width:
+                continue
+            dh = float(c.path.heading_at(s0)) - float(ag.yaw_rad[i])
+            if abs(np.arctan2(np.sin(dh), np.cos(dh))) > LANE_KEEP_MAX_ANGLE_RAD:
+                continue
+            yield j, i, c, width
+
+    @staticmethod
+    def keep_lanes(
+        env, pred: WorldPrediction, skip: np.ndarray | None = None, through: bool = False
+    ) -> WorldPrediction:
         """``pred`` with the drift within their lane removed from the samples of the
         vehicles that drive along a lane (not in the junction) in its direction: the
         vehicles of :data:`LANE_KEEP_CLASSES` on a normal edge, within the lane of it
         nearest to them, heading within :data:`LANE_KEEP_MAX_ANGLE_RAD` of it
         (:func:`envs.road.keep_to_lane`; the env's ``agents`` and ``road``; an env
-        without them gets ``pred`` back). Rows where ``skip`` is True are left alone."""
-        from envs.road import keep_to_lane
+        without them gets ``pred`` back). With ``through``, the samples that go on
+        along a connection of their lane keep to it through the junction
+        (:func:`envs.road.keep_through_junction`), and so do those of the vehicles
+        inside the junction along their connection (:func:`envs.road.keep_in_junction`,
+        :meth:`_connections_of`). Rows where ``skip`` is True are left alone."""
+        from envs.road import keep_in_junction, keep_through_junction, keep_to_lane
 
         xy = None
+        road = getattr(env, "road", None)
+        conns_of = getattr(road, "connections_from_edge", None) if through else None
         for j, i, ln, path, _ in DrogonEnvPredictor._lanes_of(env, pred, skip):
             if xy is None:
                 xy = pred.xy_m.copy()
-            xy[j] = keep_to_lane(path, ln.width_m, pred.xy_m[j], env.agents.xy_m[i]).astype(
-                xy.dtype
-            )
+            now = env.agents.xy_m[i]
+            if conns_of is not None:
+                conns = conns_of(ln.id.rsplit("_", 1)[0])
+                kept = keep_through_junction(path, ln.width_m, conns, pred.xy_m[j], now)
+            else:
+                kept = keep_to_lane(path, ln.width_m, pred.xy_m[j], now)
+            xy[j] = kept.astype(xy.dtype)
+        if through:
+            for j, i, c, width in DrogonEnvPredictor._connections_of(env, pred, skip):
+                if xy is None:
+                    xy = pred.xy_m.copy()
+                xy[j] = keep_in_junction(c, width, pred.xy_m[j], env.agents.xy_m[i]).astype(
+                    xy.dtype
+                )
         if xy is None:
             return pred
         return WorldPrediction(

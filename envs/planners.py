@@ -265,7 +265,14 @@ class PredictionPlannerParams:
             (``a >= -v / stop_tau_s``), so stopping ends without a jerk.
         yellow_decel_mps2: on yellow the ego stops only if this deceleration suffices.
         emergency_within_s: emergency braking is tried only if every comfortable
-            profile conflicts within this time.
+            profile conflicts within this time (or, with ``emergency_before_entry``,
+            before the junction).
+        emergency_before_entry: before the junction, when no comfortable profile is
+            safe and the hardest comfortable braking (at the jerk limit) would not stop
+            the ego before the junction's entry, the fastest emergency target that is
+            safe is taken, however far off the conflict (one that stops the ego short of
+            it, where comfortable braking would bring it slowly into the junction and the
+            others' path); none safe: as without it.
         creep_after_s, creep_accel_mps2: after standing this long with no safe
             profile that moves it on, the ego creeps on (targets up to
             ``creep_accel_mps2``) as long as the bodies would not touch within
@@ -290,6 +297,7 @@ class PredictionPlannerParams:
     stop_tau_s: float = 0.6
     yellow_decel_mps2: float = 3.0
     emergency_within_s: float = 1.0
+    emergency_before_entry: bool = False
     creep_after_s: float = 3.0
     creep_accel_mps2: float = 0.5
     dt_s: float = DT_S
@@ -694,7 +702,10 @@ class PredictionAwarePlanner(Planner):
     4. **Choice.** The fastest candidate with risk <= ``max_risk``, capped by
        ``a_cap``. If none is safe, the emergency targets are scored too (reached
        at once) if every comfortable profile conflicts within
-       ``emergency_within_s``. The least risky profile is taken; on ties, before
+       ``emergency_within_s``; with ``emergency_before_entry``, before a junction
+       that comfortable braking no longer stops it short of, the fastest safe
+       emergency target is taken however far off the conflict is (the ego stops
+       short rather than brake comfortably into the junction and the others' path). The least risky profile is taken; on ties, before
        the junction, the one least likely to make the bodies touch (the risk
        without the margin: an agent that passes close in front of a waiting ego
        is no reason to move off), then the faster (a profile that cannot avoid a conflict should at
@@ -857,6 +868,23 @@ class PredictionAwarePlanner(Planner):
             self.last_contact_soon_risks = {**self.last_contact_soon_risks, **soon_risks}
         return risks
 
+    def _stops_before_entry(self, obs: dict) -> bool:
+        """Whether the hardest comfortable braking, at the jerk limit from the last
+        command, stops the ego before the junction's entry."""
+        p, ego = self.params, obs["ego"]
+        v = float(ego[_E["speed_mps"]])
+        a_min = min(p.accels_mps2)
+        if a_min >= 0.0:
+            return v <= 0.0
+        a0 = self._a_prev if self._a_prev is not None else 0.0
+        ramp = max(a0 - a_min, 0.0) / p.jerk_down_mps3 + v / -a_min + 1.0  # s, generous
+        steps = int(math.ceil(ramp / p.dt_s))
+        st = fastgeom.speed_profiles(
+            v, a0, np.array([a_min]), p.jerk_down_mps3, p.jerk_up_mps3, True, max(v, 1.0),
+            steps, p.dt_s,
+        )  # fmt: skip
+        return float(st[0, -1]) <= float(ego[_E["dist_to_entry_m"]])
+
     def act(self, obs: dict) -> np.ndarray:
         p = self.params
         self.last_agent_risks = AgentRisks.none()
@@ -883,8 +911,17 @@ class PredictionAwarePlanner(Planner):
             hard = best in p.emergency_accels_mps2
             target = min(best, a_cap)
         else:
-            touch = self.profile_risks(obs, contact=True)
-            target = min(min(risks, key=worst), a_cap)
+            hard_safe = []
+            if p.emergency_before_entry and outside and not self._stops_before_entry(obs):
+                hard_risks = self.profile_risks(obs, emergency=True)  # stop short, not in
+                hard_safe = [a for a, r in hard_risks.items() if r <= p.max_risk]
+            if hard_safe:
+                risks = {**risks, **hard_risks}
+                hard = True
+                target = min(max(hard_safe), a_cap)
+            else:
+                touch = self.profile_risks(obs, contact=True)
+                target = min(min(risks, key=worst), a_cap)
         if self._stand_s >= p.creep_after_s and target <= 0.0 < a_cap:  # a standoff
             touch = touch or self.profile_risks(obs, contact=True)
             soon = self.last_contact_soon_risks

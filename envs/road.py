@@ -194,15 +194,15 @@ EXIT_MIN_POINTS = 3
 """:func:`sample_exits` judges a sample by at least this many of its points past its lane's end."""
 
 
-def sample_exits(
+def sample_connections(
     path: LanePath,
     width_m: float,
     connections: tuple[Connection, ...],
     samples_xy_m: np.ndarray,
-) -> np.ndarray:
-    """The arm by which each predicted sample of an agent on the lane ``path`` leaves the
-    junction: the exit of the connection (of any lane of its edge) whose path its points
-    past the lane's end keep nearest to on average.
+) -> tuple[np.ndarray, np.ndarray]:
+    """The connection by which each predicted sample of an agent on the lane ``path``
+    crosses the junction: the one (of any lane of its edge) whose path its points past the
+    lane's end keep nearest to on average.
 
     A sample that leaves the lane sideways before its end (a lane change, as
     :func:`keep_to_lane` tells it), or has fewer than :data:`EXIT_MIN_POINTS` points past
@@ -214,23 +214,132 @@ def sample_exits(
         samples_xy_m: ``(K, T, 2)`` world-frame samples.
 
     Returns:
-        ``(K,)`` int exit arm zones; -1 where not judged.
+        ``(K,)`` int indices into ``connections`` (-1 where not judged) and ``(K,)`` the
+        mean distance (m) of the judged samples' points past the lane's end from that
+        connection's path (inf where not judged).
     """
     xy = np.asarray(samples_xy_m, np.float64)
-    out = np.full(xy.shape[0], -1, np.int64)
+    idx = np.full(xy.shape[0], -1, np.int64)
+    mean_m = np.full(xy.shape[0], np.inf)
     if not connections:
-        return out
+        return idx, mean_m
     s, lat = path.project(xy)  # (K, T)
     on = s < path.length_m - 1e-6
     sideways = (on & (np.abs(lat) >= 0.5 * width_m)).any(axis=1)
     past = ~on  # (K, T)
     judged = ~sideways & (past.sum(axis=1) >= EXIT_MIN_POINTS)
     if not judged.any():
-        return out
+        return idx, mean_m
     dist = np.stack([np.abs(c.path.project(xy)[1]) for c in connections])  # (C, K, T)
     mean = (dist * past[None]).sum(axis=2) / np.maximum(past.sum(axis=1), 1)[None]  # (C, K)
+    best = np.argmin(mean, axis=0)
+    idx[judged] = best[judged]
+    mean_m[judged] = mean[best, np.arange(xy.shape[0])][judged]
+    return idx, mean_m
+
+
+def sample_exits(
+    path: LanePath,
+    width_m: float,
+    connections: tuple[Connection, ...],
+    samples_xy_m: np.ndarray,
+) -> np.ndarray:
+    """The arm by which each predicted sample of an agent on the lane ``path`` leaves the
+    junction: the exit of its connection (:func:`sample_connections`).
+
+    Returns:
+        ``(K,)`` int exit arm zones; -1 where not judged.
+    """
+    idx, _ = sample_connections(path, width_m, connections, samples_xy_m)
+    if not connections:
+        return idx
     arms = np.array([c.exit_arm for c in connections])
-    out[judged] = arms[np.argmin(mean, axis=0)][judged]
+    return np.where(idx >= 0, arms[np.maximum(idx, 0)], -1)
+
+
+def _follow_path(
+    path: LanePath, xy_m: np.ndarray, lat0_m: float, eligible: np.ndarray
+) -> np.ndarray:
+    """Samples ``xy_m`` ``(K, T, 2)`` with their ``eligible`` points ``(K, T)`` moved onto
+    ``path`` at their arc length, ``lat0_m`` to its left, while they project before its end;
+    an eligible point past the end keeps the shift of the last point moved before it (so
+    the sample stays continuous), and one with no moved point before it is unchanged."""
+    k, t = xy_m.shape[:2]
+    s, _ = path.project(xy_m)  # (K, T)
+    h = path.heading_at(s)
+    moved = path.point_at(s) + lat0_m * np.stack([-np.sin(h), np.cos(h)], axis=-1)
+    inside = eligible & (s < path.length_m - 1e-6)
+    steps = np.broadcast_to(np.arange(t), (k, t))
+    last = np.maximum.accumulate(np.where(inside, steps, -1), axis=1)  # (K, T)
+    shift = (moved - xy_m)[np.arange(k)[:, None], np.maximum(last, 0)]  # (K, T, 2)
+    move = eligible & (last >= 0)
+    out = xy_m.copy()
+    out[move] += shift[move]
+    return out
+
+
+def keep_through_junction(
+    path: LanePath,
+    width_m: float,
+    connections: tuple[Connection, ...],
+    samples_xy_m: np.ndarray,
+    now_xy_m: np.ndarray,
+) -> np.ndarray:
+    """:func:`keep_to_lane`, then on through the junction: each sample that keeps to the
+    lane up to its end and then follows one of the lane's own connections (the one
+    :func:`sample_connections` assigns it, its points past the end on average within
+    ``width_m`` of its path) is moved, past the lane's end, onto that connection's path
+    at its arc length, at the agent's lateral offset now; past the connection's path
+    (:data:`CONNECTION_TAIL_M` onto the outgoing lane) it keeps the last step's shift.
+    A sample assigned to a connection of another lane of the edge (a turn the lane does
+    not lead to) keeps :func:`keep_to_lane`'s shift through the junction.
+
+    Args:
+        path, width_m: the agent's lane; connections: every connection from the lanes
+            of its edge (:meth:`RoadMap.connections_from_edge`).
+        samples_xy_m: ``(K, T, 2)`` world-frame samples; now_xy_m: ``(2,)`` the agent now.
+
+    Returns:
+        ``(K, T, 2)`` float64 samples.
+    """
+    xy = np.asarray(samples_xy_m, np.float64)
+    out = keep_to_lane(path, width_m, xy, now_xy_m)
+    idx, mean_m = sample_connections(path, width_m, connections, xy)
+    lane = path.lane_ids[0] if path.lane_ids else None
+    s, _ = path.project(xy)
+    past = s >= path.length_m - 1e-6  # (K, T)
+    _, lat0 = path.project(np.asarray(now_xy_m, np.float64))
+    for c_i, c in enumerate(connections):
+        sel = (idx == c_i) & (mean_m <= width_m)
+        if (lane is not None and c.from_lane != lane) or not sel.any():
+            continue
+        # from the lane's end: the model's points shifted as keep_to_lane leaves them there
+        moved = _follow_path(c.path, xy[sel], float(lat0), past[sel])
+        out[sel] = np.where(past[sel][..., None], moved, out[sel])
+    return out
+
+
+def keep_in_junction(
+    connection: Connection, width_m: float, samples_xy_m: np.ndarray, now_xy_m: np.ndarray
+) -> np.ndarray:
+    """Predicted samples of a vehicle inside the junction on ``connection``, each that stays
+    on average within ``width_m`` of its path moved onto the path at its arc length, at the
+    vehicle's lateral offset now; past the path's end (:data:`CONNECTION_TAIL_M` onto the
+    outgoing lane) it keeps the last step's shift. Other samples are kept as drawn.
+
+    Returns:
+        ``(K, T, 2)`` float64 samples.
+    """
+    xy = np.asarray(samples_xy_m, np.float64)
+    _, lat = connection.path.project(xy)  # (K, T)
+    near = np.abs(lat).mean(axis=1) <= width_m
+    if not near.any():
+        return xy
+    _, lat0 = connection.path.project(np.asarray(now_xy_m, np.float64))
+    out = xy.copy()
+    out[near] = _follow_path(
+        connection.path, xy[near], float(lat0), np.ones(xy[near].shape[:2], bool)
+    )
     return out
 
 
@@ -247,12 +356,14 @@ class Connection:
         exit_arm: the arm zone of ``to_lane``'s edge (-1 for an edge of no arm).
         path: along its internal lanes and the first :data:`CONNECTION_TAIL_M` of
             ``to_lane``.
+        via_lanes: its internal lanes, in order.
     """
 
     from_lane: str
     to_lane: str
     exit_arm: int
     path: LanePath
+    via_lanes: tuple[str, ...] = ()
 
 
 # ---------------------------------------------------------------------- net topology
@@ -323,6 +434,7 @@ class RoadMap:
         self._lane_width: dict[str, float] = {}
         self._lane_paths: dict[str, LanePath] = {}
         self._edge_conns: dict[str, tuple[Connection, ...]] = {}
+        self._via_conns: dict[str, tuple[Connection, ...]] | None = None
         for e in self.net.edges.values():
             for ln in e.lanes:
                 self._lane_shape[ln.id] = ln.shape_xy_m
@@ -477,11 +589,11 @@ class RoadMap:
                 via, pts, seen = (
                     c.via_lane,
                     [self._lane_shape.get(ln.id, np.zeros((0, 2)))[-1:]],
-                    set(),
+                    [],
                 )
                 to_lane = c.to_lane
                 while via and via not in seen and via in self._lane_shape:  # the internal lanes
-                    seen.add(via)
+                    seen.append(via)
                     pts.append(self._lane_shape[via])
                     nxt = self._conns.get(via, ())
                     via, to_lane = (nxt[0].via_lane, nxt[0].to_lane) if nxt else ("", to_lane)
@@ -499,9 +611,26 @@ class RoadMap:
                     path = LanePath.from_points(np.concatenate(pts, axis=0), (ln.id, to_lane))
                 except RoadError:
                     continue
-                out.append(Connection(ln.id, to_lane, self.zones.arm_of_edge(to_edge), path))
+                out.append(
+                    Connection(ln.id, to_lane, self.zones.arm_of_edge(to_edge), path, tuple(seen))
+                )
         self._edge_conns[edge_id] = tuple(out)
         return self._edge_conns[edge_id]
+
+    def connections_via(self, internal_edge_id: str) -> tuple[Connection, ...]:
+        """The :class:`Connection` objects (of :meth:`connections_from_edge`, from every
+        normal edge) that run along a lane of the internal edge ``internal_edge_id``;
+        ``()`` for an edge no connection runs along."""
+        if self._via_conns is None:
+            via: dict[str, list[Connection]] = {}
+            for e in self.net.edges.values():
+                if e.function != "":
+                    continue
+                for c in self.connections_from_edge(e.id):
+                    for edge in dict.fromkeys(lane.rsplit("_", 1)[0] for lane in c.via_lanes):
+                        via.setdefault(edge, []).append(c)
+            self._via_conns = {k: tuple(v) for k, v in via.items()}
+        return self._via_conns.get(internal_edge_id, ())
 
     def lane_heading_rad(self, lane_id: str, xy_m: np.ndarray) -> float | None:
         """Direction (rad, CCW from +x) of lane ``lane_id`` at the point nearest to

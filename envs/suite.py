@@ -580,6 +580,15 @@ def planner_settings(cfg: SuiteConfig) -> dict:
     return out
 
 
+def _default_planner_settings(name: str) -> dict:
+    """The settings planner ``name`` drives with by default, as stored (``{}`` for one
+    not registered or without ``settings``)."""
+    from envs.planners import PLANNERS
+
+    factory = PLANNERS.get(name)
+    return _as_stored(factory.settings()) if hasattr(factory, "settings") else {}
+
+
 def _as_stored(x):
     """``x`` as its JSON file holds it (tuples become lists, paths strings)."""
     return json.loads(json.dumps(x, default=str))
@@ -606,10 +615,12 @@ def merge_results(old: dict, new: dict) -> dict:
             bad.append(("planner_settings", sa, sb))
     else:
         for n in sorted(set(sa) & set(sb)):
+            # a setting one side lacks (run before the setting existed) is at its default
+            dflt = _default_planner_settings(n)
             bad += [
                 (f"planner_settings[{n}][{k}]", sa[n].get(k), sb[n].get(k))
                 for k in sorted(set(sa[n]) | set(sb[n]))
-                if sa[n].get(k) != sb[n].get(k)
+                if sa[n].get(k, dflt.get(k)) != sb[n].get(k, dflt.get(k))
             ]
     if bad:
         raise SuiteError(

@@ -264,6 +264,9 @@ def test_lanes_keep_moves_only_in_lane_samples_of_vehicles_on_a_lane(tiny_config
             np.testing.assert_allclose(a[:, 0], r[:, 0], atol=1e-4)
             moved += 1
     assert pred.lanes == "keep" and moved > 0
+    # lanes="through" on a road without the net's connections: the same as keep
+    through = _tiny_predictor(tiny_config, lanes="through", **kw).predict(env, ("a", "b"), 6, 40)
+    np.testing.assert_array_equal(through.xy_m, out.xy_m)
     skipped = pred.keep_lanes(env, raw, skip=np.array([True, False]))  # "a" handed over
     np.testing.assert_array_equal(skipped.xy_m, raw.xy_m)
     # a pedestrian, or a car across its lane, is left alone
@@ -278,7 +281,9 @@ def test_lanes_keep_moves_only_in_lane_samples_of_vehicles_on_a_lane(tiny_config
 
 
 def test_an_unknown_lanes_setting_is_named(tiny_config):
-    with pytest.raises(ValueError, match=r"unknown lanes 'snap'; known: \['model', 'keep'\]"):
+    with pytest.raises(
+        ValueError, match=r"unknown lanes 'snap'; known: \['model', 'keep', 'through'\]"
+    ):
         _tiny_predictor(tiny_config, lanes="snap")
 
 
@@ -338,6 +343,39 @@ def test_lane_exits_drop_the_samples_that_leave_by_an_arm_the_lane_does_not_lead
     np.testing.assert_array_equal(DrogonEnvPredictor.lane_exits(env, only).weights, only.weights)
     del env.road.connections_from_edge
     assert DrogonEnvPredictor.lane_exits(env, pred) is pred
+
+
+def test_lanes_through_keeps_samples_to_the_connection_a_vehicle_is_on(scene):
+    import dataclasses
+
+    from envs.drogon_adapter import DrogonEnvPredictor
+    from envs.road import Connection, LanePath
+
+    env = _exits_env(scene)  # "a" at (13.8, -3) driving +x; "b" parked at (-12, 4)
+    env.agents = dataclasses.replace(env.agents, road_ids=(":J_0", "e"))  # "a" in the junction
+    straight = Connection(
+        "e_0", "s_0", 3, LanePath.from_points(np.array([[0.0, -3.0], [60.0, -3.0]])), (":J_0_0",)
+    )
+    env.road.net.edges[":J_0"] = SimpleNamespace(function="internal", lanes=[])
+    env.road.connections_via = lambda edge: (straight,) if edge == ":J_0" else ()
+    env.road.lane_width_m = lambda lane: 3.2
+    t = np.arange(1, 41) * 0.1
+    wobble = np.stack([13.8 + 6.0 * t, -3.0 + 0.5 * np.sin(4.0 * t)], -1)
+    away = np.stack([13.8 + 0.0 * t, -3.0 - 6.0 * t], -1)  # off to the right: no sample of it
+    pred = _prediction(("a", "b"), np.stack([np.stack([wobble, away]), np.zeros((2, 40, 2))]),
+                       [[0.5, 0.5], [0.5, 0.5]])  # fmt: skip
+    out = DrogonEnvPredictor.keep_lanes(env, pred, through=True)
+    np.testing.assert_allclose(out.xy_m[0, 0, :, 1], -3.0, atol=1e-5)  # on its connection
+    np.testing.assert_allclose(out.xy_m[0, 0, :, 0], wobble[:, 0], atol=1e-5)  # as far along
+    np.testing.assert_array_equal(out.xy_m[0, 1], pred.xy_m[0, 1])
+    np.testing.assert_array_equal(out.xy_m[1], pred.xy_m[1])
+    np.testing.assert_array_equal(out.weights, pred.weights)
+    # without through, skipped, or turned across its connection: the model's samples
+    assert DrogonEnvPredictor.keep_lanes(env, pred) is pred
+    skip = np.array([True, False])
+    assert DrogonEnvPredictor.keep_lanes(env, pred, skip=skip, through=True) is pred
+    env.agents.yaw_rad[0] = 1.0
+    assert DrogonEnvPredictor.keep_lanes(env, pred, through=True) is pred
 
 
 def test_an_unknown_exits_setting_is_named(tiny_config):

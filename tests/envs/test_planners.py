@@ -156,6 +156,31 @@ def test_prediction_planner_brakes_hard_only_for_an_imminent_conflict():
     assert a <= min(aware.params.emergency_accels_mps2[0], aware.params.accels_mps2[0])
 
 
+def test_emergency_before_entry_stops_short_of_a_conflict_comfort_cannot_avoid():
+    # A slow car (3 m/s) crosses the ego's lane 13 m ahead from about 1.2 s on: every
+    # comfortable profile of the ego (10 m/s) meets it, none within the second; braking
+    # at -6 m/s^2 at once stops the ego 8.3 m on, short of it and of the junction 10 m
+    # ahead, which braking at -4 m/s^2 at the jerk limit (about 13 m) would enter.
+    obs = _obs(agents=[(13.0, -6.0, 0.0, 3.0)])
+    obs["ego"][5] = 10.0  # 10 m before the junction
+    slow = np.stack([_line(13.0, -6.0, 0.0, 3.0)] * K)
+    pred = _with_pred(obs, {0: slow})
+    plain = PredictionAwarePlanner()
+    a_plain = plain.act(pred)[0]
+    assert min(plain.last_risks[a] for a in plain.params.accels_mps2) > plain.params.max_risk
+    assert min(plain.last_soon_risks.values()) <= plain.params.max_risk  # not imminent
+    assert a_plain > plain.params.emergency_accels_mps2[0]  # it brakes comfortably
+    early = PredictionAwarePlanner(emergency_before_entry=True)
+    assert early.act(pred)[0] == pytest.approx(early.params.emergency_accels_mps2[0])
+    # nor where comfortable braking would still stop it before the junction, or inside it
+    obs["ego"][5] = 30.0
+    far = PredictionAwarePlanner(emergency_before_entry=True)
+    assert far.act(_with_pred(obs, {0: slow}))[0] == pytest.approx(a_plain)
+    obs["ego"][5] = -2.0
+    inside = PredictionAwarePlanner(emergency_before_entry=True)
+    assert inside.act(_with_pred(obs, {0: slow}))[0] == pytest.approx(a_plain)
+
+
 def test_prediction_planner_uses_every_weighted_sample():
     # K = 20 samples of one crossing car: 7 of them (weight 0.35 in all) cross the
     # ego's path, the other 13 turn away; the risk of driving on is their weight.

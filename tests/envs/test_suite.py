@@ -112,6 +112,15 @@ def test_merging_replaces_the_pairs_run_again_and_keeps_the_others():
         SuiteError, match=r"planner_settings\[prediction\]\[safety_margin_m\]: 0.5 -> 0.7"
     ):
         merge_results(old, other)
+    # a setting older results lack (run before it existed) is at its default: it merges
+    # if the new run drove with the default, and is named if not
+    older = _result([("prediction", "const-vel"), ("prediction", "drogon")])
+    del older["config"]["planner_settings"]["prediction"]["emergency_within_s"]
+    assert len(merge_results(older, new)["rows"]) == 4
+    changed = _result([("prediction", "drogon")])
+    changed["config"]["planner_settings"] = _settings(["prediction"], emergency_within_s=2.0)
+    with pytest.raises(SuiteError, match=r"\[emergency_within_s\]: None -> 2.0"):
+        merge_results(older, changed)
     # results that do not say what their planner drove with cannot be merged with it
     del old["config"]["planner_settings"]
     with pytest.raises(SuiteError, match="planner_settings"):
