@@ -23,7 +23,13 @@ where the agents really went:
 
 Each is split by what the agent did at the prediction time (``standing`` below
 0.5 m/s, or ``moving``) and, for moving agents, by whether its constant-velocity path
-leaves the grid within the horizon (``moving, leaves grid``: the agents handed over).
+leaves the grid within the horizon (``moving, leaves grid``: the agents handed over),
+and whether it is inside the junction (``moving, in the junction``: on an internal edge).
+
+``--lanes SETTING`` also scores, on the same states, what the planner would have got
+with the adapter's ``lanes`` setting ``SETTING`` (the model's own output with that lane
+prior, the same agents handed over): ``drogon (lanes=SETTING)``. The episodes are still
+driven on the adapter's defaults.
 """
 
 from __future__ import annotations
@@ -76,9 +82,27 @@ def score(
                     acc[(g, h)][k].append(v)
 
 
-def run_episode(env, planner, driver, seed: int, horizon: int):
+def lanes_variant(env, pred, raw, handed: set, lanes: str):
+    """What the planner would have got with the adapter's ``lanes`` setting instead, on
+    the same state: the model's own output ``raw`` with that lane prior, and the agents
+    handed over (``handed``) as in ``pred``."""
+    from envs.drogon_adapter import DrogonEnvPredictor
+    from envs.prediction import WorldPrediction
+
+    skip = np.array([a in handed for a in raw.agent_ids], bool)
+    if lanes == "model":
+        out = raw
+    else:
+        out = DrogonEnvPredictor.keep_lanes(env, raw, skip=skip, through=lanes == "through")
+    xy, w, valid = out.xy_m.copy(), out.weights.copy(), out.valid.copy()
+    xy[skip], w[skip], valid[skip] = pred.xy_m[skip], pred.weights[skip], pred.valid[skip]
+    return WorldPrediction(pred.agent_ids, xy, w, pred.intention, valid, pred.time_s)
+
+
+def run_episode(env, planner, driver, seed: int, horizon: int, lanes: str | None = None):
     """Drive one episode; returns, per replan, ``(step, what the planner got, the model's
-    own output, Const-Vel's, groups per agent)``, and the agents' positions per step."""
+    own output, Const-Vel's, groups per agent[, with the ``lanes`` setting])``, and the
+    agents' positions per step."""
     from envs.prediction import const_vel_prediction
 
     obs, _ = env.reset(seed=seed)
@@ -95,6 +119,7 @@ def run_episode(env, planner, driver, seed: int, horizon: int):
             xy, _, valid = u.history.tracks(ids, 2)
             handed = set(driver.last_handed_over)
             groups = {}
+            edges = dict(zip(u.agents.ids, u.agents.road_ids, strict=True))
             for j, a in enumerate(ids):
                 v = float(np.linalg.norm(xy[j, 1] - xy[j, 0]) / dt) if valid[j].all() else 0.0
                 if v < STANDING_MPS:
@@ -104,8 +129,16 @@ def run_episode(env, planner, driver, seed: int, horizon: int):
                         "moving",
                         "moving, leaves grid" if a in handed else "moving, in grid",
                     )
+                    if edges.get(a, "").startswith(":"):  # on an internal edge
+                        groups[a] += ("moving, in the junction",)
             cvp = const_vel_prediction(u, tuple(ids), 1, horizon)
-            records.append((len(positions), pred, driver.last_model_prediction, cvp, groups))
+            raw = driver.last_model_prediction
+            if raw is None or raw.time_s != pred.time_s or raw.agent_ids != pred.agent_ids:
+                raw = pred  # nothing asked of the model this time (no agents observed)
+            rec = (len(positions), pred, raw, cvp, groups)
+            if lanes is not None:
+                rec += (lanes_variant(u, pred, raw, handed, lanes),)
+            records.append(rec)
         frame = u.history.frames[-1]
         positions.append({a: frame.xy_m[j].astype(np.float64) for j, a in enumerate(frame.ids)})
         obs, _, term, trunc, info = env.step(planner.act(obs))
@@ -125,6 +158,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--samples", type=int, default=20)
     ap.add_argument("--frames", default=None, help="DROGON's frames: lidar (default) or analytic")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument(
+        "--lanes",
+        choices=("model", "keep", "through"),
+        default=None,
+        help="also score, on the same states, DROGON with this lanes setting of the adapter",
+    )
     ap.add_argument("--json", type=Path, default=Path("bench/results/in_loop_accuracy.json"))
     args = ap.parse_args(argv)
 
@@ -144,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
     roots = resolve_roots(scenarios, None)
     driver = make_env_predictor("drogon", **({"bev": args.frames} if args.frames else {}))
     names = ("drogon", "drogon (model only)", "const-vel")
+    if args.lanes is not None:
+        names += (f"drogon (lanes={args.lanes})",)
     acc = {name: defaultdict(lambda: defaultdict(list)) for name in names}
     episodes = []
     t0 = time.monotonic()
@@ -162,8 +203,10 @@ def main(argv: list[str] | None = None) -> int:
                 seed = episode_seed(args.seed, sc, ep)
                 planner = make_planner("prediction")
                 planner.reset()
-                records, positions, info = run_episode(env, planner, driver, seed, horizon)
-                for step, pred, raw, cvp, groups in records:
+                records, positions, info = run_episode(
+                    env, planner, driver, seed, horizon, args.lanes
+                )
+                for step, pred, raw, cvp, groups, *variant in records:
                     truth = {}
                     for aid in pred.agent_ids:
                         track = np.full((horizon, 2), np.nan)
@@ -171,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
                             if step + h < len(positions) and aid in positions[step + h]:
                                 track[h - 1] = positions[step + h][aid]
                         truth[aid] = track
-                    for name, p in zip(names, (pred, raw, cvp), strict=True):
+                    for name, p in zip(names, (pred, raw, cvp, *variant), strict=True):
                         score(p, truth, groups, acc[name])
                 m = info.get("metrics", {})
                 episodes.append(
@@ -212,6 +255,7 @@ def main(argv: list[str] | None = None) -> int:
             "near_m": NEAR_M,
             "far_m": FAR_M,
             "standing_mps": STANDING_MPS,
+            "lanes_variant": args.lanes,
         },
         "summary": summary,
         "episodes": episodes,

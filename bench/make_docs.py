@@ -672,6 +672,50 @@ def in_loop_accuracy() -> str:
     )
 
 
+@renderer("in_loop_accuracy_through", "in_loop_accuracy_through.json")
+def in_loop_accuracy_through() -> str:
+    """``bench/in_loop_accuracy.py --lanes through``: what the planner got (``lanes="keep"``)
+    against the same model output with ``lanes="through"``, on the same states, for the
+    moving agents in the grid and those inside the junction, at 2 and 4 s."""
+    res = load("in_loop_accuracy_through.json")
+    setup = res["setup"]
+    variant = f"drogon (lanes={setup['lanes_variant']})"
+    rows = []
+    for g in ("moving, in grid", "moving, in the junction"):
+        for name in ("const-vel", "drogon", variant):
+            by = res["summary"][name]
+            a, b = by.get(f"{g}@2s"), by.get(f"{g}@4s")
+            if a is None or b is None:
+                continue
+            rows.append(
+                [
+                    name,
+                    g,
+                    num(a["n"]),
+                    f"{a['fde_top_m']:.2f} / {a['fde_expected_m']:.2f} / {a['fde_min_m']:.2f}",
+                    f"{b['fde_top_m']:.2f} / {b['fde_expected_m']:.2f} / {b['fde_min_m']:.2f}",
+                    pct(b["weight_near"]),
+                    pct(b["weight_far"]),
+                ]
+            )
+    header = [
+        "prediction",
+        "agents",
+        "predictions at 2 s",
+        "FDE 2 s: top / expected / best (m)",
+        "FDE 4 s: top / expected / best (m)",
+        f"weight within {setup['near_m']:g} m at 4 s",
+        f"weight > {setup['far_m']:g} m off at 4 s",
+    ]
+    return md_table(header, rows, "llrrrrr") + (
+        f"\n\n{setup['episodes_per_scenario']} episodes on each of "
+        f"{', '.join(setup['scenarios'])} (suite seed {setup['seed']}), driven on `drogon` "
+        f'at the adapter\'s defaults (`lanes="keep"`); `{variant}`: the same model output '
+        f"on the same states with that lane prior. In the junction: on an internal edge "
+        f"when predicted."
+    )
+
+
 HOLD_BACK_FILES = ("closed_loop_hold_back.json", "closed_loop_hold_back_model.json")
 """``bench/hold_back.py`` at the defaults, and with DROGON's ``standing="model"``."""
 
@@ -832,21 +876,37 @@ for _key, (_a, _b) in ADAPTER_PICKS.items():
     _register_adapter_pick(_key, _a, _b)
 
 
-@renderer("closed_loop_turn_pick", "closed_loop_turn_pick.json", "closed_loop_turn_pick_cv.json")
-def closed_loop_turn_pick() -> str:
-    """``drogon-sim compare`` of the planner's agent turning radius on the tuning seeds,
-    with DROGON's predictions and with Const-Vel's."""
-    out = []
-    for name, who in (
-        ("closed_loop_turn_pick.json", "DROGON"),
-        ("closed_loop_turn_pick_cv.json", "Const-Vel"),
-    ):
-        arms = (
-            f"{who}'s predictions. A = the planner with `agent_turn_radius_m=0` (each body "
-            "faces each step's direction of travel), B = with `agent_turn_radius_m=4`"
-        )
-        out.append(f"**{who}**\n\n" + paired_table(name, arms, ", not the suite's"))
-    return "\n\n".join(out)
+PLANNER_PICKS = {
+    "turn": (
+        "`agent_turn_radius_m=0` (each body faces each step's direction of travel)",
+        "`agent_turn_radius_m=4`",
+    ),
+    "entry": ("`emergency_before_entry=False`", "`emergency_before_entry=True`"),
+}
+"""``closed_loop_<key>_pick`` (DROGON's predictions) and ``closed_loop_<key>_pick_cv``
+(Const-Vel's): ``drogon-sim compare`` of two settings of the prediction-aware planner on
+the tuning seeds (A's setting, B's setting)."""
+
+
+def _register_planner_pick(key: str, a: str, b: str) -> None:
+    name = f"closed_loop_{key}_pick"
+
+    def render() -> str:
+        out = []
+        for file, who in ((f"{name}.json", "DROGON"), (f"{name}_cv.json", "Const-Vel")):
+            arms = f"{who}'s predictions. A = the planner with {a}, B = with {b}"
+            out.append(f"**{who}**\n\n" + paired_table(file, arms, ", not the suite's"))
+        return "\n\n".join(out)
+
+    render.__doc__ = (
+        f"``drogon-sim compare`` of the planner's {key} setting on the tuning seeds, with "
+        "DROGON's predictions and with Const-Vel's."
+    )
+    renderer(name, f"{name}.json", f"{name}_cv.json")(render)
+
+
+for _key, (_a, _b) in PLANNER_PICKS.items():
+    _register_planner_pick(_key, _a, _b)
 
 
 @renderer("closed_loop_paired", "closed_loop_paired.json")
