@@ -916,6 +916,15 @@ def closed_loop_paired() -> str:
     return paired_table("closed_loop_paired.json")
 
 
+@renderer("closed_loop_paired_held_out", "closed_loop_paired_held_out.json")
+def closed_loop_paired_held_out() -> str:
+    """``drogon-sim compare``: DROGON against Const-Vel on the suite seeds no loop setting
+    was picked on."""
+    return paired_table(
+        "closed_loop_paired_held_out.json", seeds_note=", no setting picked on them"
+    )
+
+
 @renderer("closed_loop", "closed_loop_suite.json")
 def closed_loop() -> str:
     """Planners x predictors, both presets together."""

@@ -12,8 +12,8 @@
 #   4. the learning curve (bench/results/training_curve.json, docs/img/learning_curve.png);
 #   5. inference latency (bench_inference_v2.json, and the inference / drogon bench rows);
 #   6. the 200-episode closed-loop suite, and DROGON's row with analytic frames;
-#   7. what is built on the suite's DROGON rows: suite seeds 1 and 2, the paired
-#      comparison, where the time goes (both hold-back files), the predictions inside the
+#   7. what is built on the suite's DROGON rows: suite seeds 1 to 4, both paired
+#      comparisons, where the time goes (both hold-back files), the predictions inside the
 #      loop, both planner sweeps and the DROGON video (the resumable ones start afresh:
 #      their recorded settings hold the checkpoint's digest, so a resume is refused);
 #   8. the BEV gap with this checkpoint;
@@ -84,15 +84,18 @@ if ! skip 6; then
     --env-config '{"time_limit_s": 40}' --by-scenario --json "$R/closed_loop_drogon_analytic.json"
 fi
 if ! skip 7; then
-  step 7 "closed loop built on the suite: seeds 1 and 2, paired, hold-back, in-loop, sweeps, video"
-  for s in 1 2; do
+  step 7 "closed loop built on the suite: seeds 1 to 4, paired, hold-back, in-loop, sweeps, video"
+  for s in 1 2 3 4; do
     $DS closed-loop --planner prediction --predictor drogon \
       --scenarios urban-4way-signal,priority-4way --episodes 100 --seed $s --workers 2 \
       --samples 20 --env-config '{"time_limit_s": 40}' --json "$R/closed_loop_suite_seed$s.json" --update
   done
   $DS compare "$R/closed_loop_suite.json" "$R/closed_loop_suite_seed1.json" "$R/closed_loop_suite_seed2.json" \
+    "$R/closed_loop_suite_seed3.json" "$R/closed_loop_suite_seed4.json" \
     --a prediction:const-vel --b prediction:drogon --by-scenario \
     --plot docs/img/closed_loop_paired.png --json "$R/closed_loop_paired.json"
+  $DS compare "$R/closed_loop_suite.json" "$R/closed_loop_suite_seed3.json" "$R/closed_loop_suite_seed4.json" \
+    --a prediction:const-vel --b prediction:drogon --json "$R/closed_loop_paired_held_out.json"
   rm -f "$R/closed_loop_hold_back.json" "$R/closed_loop_hold_back_model.json" \
     "$R/closed_loop_body_margin.json" "$R/closed_loop_risk_sweep.json"
   $PY bench/hold_back.py --scenarios urban-4way-signal,priority-4way --episodes 100 \
