@@ -133,8 +133,6 @@ def run_episode(env, planner, driver, seed: int, horizon: int, lanes: str | None
                         groups[a] += ("moving, in the junction",)
             cvp = const_vel_prediction(u, tuple(ids), 1, horizon)
             raw = driver.last_model_prediction
-            if raw is None or raw.time_s != pred.time_s or raw.agent_ids != pred.agent_ids:
-                raw = pred  # nothing asked of the model this time (no agents observed)
             rec = (len(positions), pred, raw, cvp, groups)
             if lanes is not None:
                 rec += (lanes_variant(u, pred, raw, handed, lanes),)

@@ -632,38 +632,47 @@ def closed_loop_body_margin() -> str:
     )
 
 
-@renderer("in_loop_accuracy", "in_loop_accuracy.json")
-def in_loop_accuracy() -> str:
-    """Predictions scored inside the closed loop: what the planner got, DROGON's own output
-    before the hand-over, Const-Vel; per group of agents, at 2 and 4 s."""
-    res = load("in_loop_accuracy.json")
-    groups = ("all", "standing", "moving, in grid", "moving, leaves grid")
-    rows = []
-    for name, by in res["summary"].items():
-        for g in groups:
-            a, b = by.get(f"{g}@2s"), by.get(f"{g}@4s")
-            if a is None or b is None:
-                continue
-            rows.append(
-                [
-                    name,
-                    g,
-                    num(a["n"]),
-                    f"{a['fde_top_m']:.2f} / {a['fde_expected_m']:.2f} / {a['fde_min_m']:.2f}",
-                    f"{b['fde_top_m']:.2f} / {b['fde_expected_m']:.2f} / {b['fde_min_m']:.2f}",
-                    pct(b["weight_far"]),
-                ]
-            )
+def _in_loop_table(res: dict, pairs, near: bool = False) -> str:
+    """``bench/in_loop_accuracy.py`` results as a table: a row per ``(prediction, group)``
+    of ``pairs`` that has figures at 2 and 4 s (``near``: with the weight near the truth)."""
     setup = res["setup"]
+    rows = []
+    for name, g in pairs:
+        by = res["summary"][name]
+        a, b = by.get(f"{g}@2s"), by.get(f"{g}@4s")
+        if a is None or b is None:
+            continue
+        rows.append(
+            [
+                name,
+                g,
+                num(a["n"]),
+                f"{a['fde_top_m']:.2f} / {a['fde_expected_m']:.2f} / {a['fde_min_m']:.2f}",
+                f"{b['fde_top_m']:.2f} / {b['fde_expected_m']:.2f} / {b['fde_min_m']:.2f}",
+                *([pct(b["weight_near"])] if near else []),
+                pct(b["weight_far"]),
+            ]
+        )
     header = [
         "prediction",
         "agents",
         "predictions at 2 s",
         "FDE 2 s: top / expected / best (m)",
         "FDE 4 s: top / expected / best (m)",
+        *([f"weight within {setup['near_m']:g} m at 4 s"] if near else []),
         f"weight > {setup['far_m']:g} m off at 4 s",
     ]
-    return md_table(header, rows, "llrrrr") + (
+    return md_table(header, rows, "ll" + "r" * (len(header) - 2))
+
+
+@renderer("in_loop_accuracy", "in_loop_accuracy.json")
+def in_loop_accuracy() -> str:
+    """Predictions scored inside the closed loop: what the planner got, DROGON's own output
+    before the hand-over, Const-Vel; per group of agents, at 2 and 4 s."""
+    res = load("in_loop_accuracy.json")
+    groups = ("all", "standing", "moving, in grid", "moving, leaves grid")
+    setup = res["setup"]
+    return _in_loop_table(res, [(name, g) for name in res["summary"] for g in groups]) + (
         f"\n\n{setup['episodes_per_scenario']} episodes on each of "
         f"{', '.join(setup['scenarios'])} (suite seed {setup['seed']}), the prediction-aware "
         f"planner driving on `drogon` ({setup['frames']} frames, K = {setup['samples']}); "
@@ -680,34 +689,12 @@ def in_loop_accuracy_through() -> str:
     res = load("in_loop_accuracy_through.json")
     setup = res["setup"]
     variant = f"drogon (lanes={setup['lanes_variant']})"
-    rows = []
-    for g in ("moving, in grid", "moving, in the junction"):
-        for name in ("const-vel", "drogon", variant):
-            by = res["summary"][name]
-            a, b = by.get(f"{g}@2s"), by.get(f"{g}@4s")
-            if a is None or b is None:
-                continue
-            rows.append(
-                [
-                    name,
-                    g,
-                    num(a["n"]),
-                    f"{a['fde_top_m']:.2f} / {a['fde_expected_m']:.2f} / {a['fde_min_m']:.2f}",
-                    f"{b['fde_top_m']:.2f} / {b['fde_expected_m']:.2f} / {b['fde_min_m']:.2f}",
-                    pct(b["weight_near"]),
-                    pct(b["weight_far"]),
-                ]
-            )
-    header = [
-        "prediction",
-        "agents",
-        "predictions at 2 s",
-        "FDE 2 s: top / expected / best (m)",
-        "FDE 4 s: top / expected / best (m)",
-        f"weight within {setup['near_m']:g} m at 4 s",
-        f"weight > {setup['far_m']:g} m off at 4 s",
+    pairs = [
+        (name, g)
+        for g in ("moving, in grid", "moving, in the junction")
+        for name in ("const-vel", "drogon", variant)
     ]
-    return md_table(header, rows, "llrrrrr") + (
+    return _in_loop_table(res, pairs, near=True) + (
         f"\n\n{setup['episodes_per_scenario']} episodes on each of "
         f"{', '.join(setup['scenarios'])} (suite seed {setup['seed']}), driven on `drogon` "
         f'at the adapter\'s defaults (`lanes="keep"`); `{variant}`: the same model output '
@@ -882,6 +869,7 @@ PLANNER_PICKS = {
         "`agent_turn_radius_m=4`",
     ),
     "entry": ("`emergency_before_entry=False`", "`emergency_before_entry=True`"),
+    "touch": ("`touch_tiebreak_inside=False`", "`touch_tiebreak_inside=True`"),
 }
 """``closed_loop_<key>_pick`` (DROGON's predictions) and ``closed_loop_<key>_pick_cv``
 (Const-Vel's): ``drogon-sim compare`` of two settings of the prediction-aware planner on

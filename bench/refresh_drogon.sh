@@ -14,8 +14,10 @@
 #   6. the 200-episode closed-loop suite, and DROGON's row with analytic frames;
 #   7. what is built on the suite's DROGON rows: suite seeds 1 to 4, both paired
 #      comparisons, where the time goes (both hold-back files), the predictions inside the
-#      loop, both planner sweeps and the DROGON video (the resumable ones start afresh:
-#      their recorded settings hold the checkpoint's digest, so a resume is refused);
+#      loop, both planner sweeps, the DROGON video and DROGON's variant rows (the
+#      resumable ones start afresh: their recorded settings hold the checkpoint's digest,
+#      so a resume is refused); steps 6 and 7 are bench/refresh_closed_loop.sh with
+#      WHAT=drogon;
 #   8. the BEV gap with this checkpoint;
 #   9. the generated docs (bench/make_docs.py).
 # Environment:
@@ -73,43 +75,12 @@ if ! skip 5; then
   $PY bench/bench_inference.py --ckpt "$CKPT" --agents 16 --threads 1 --json "$R/bench_inference_v2.json"
   $DS bench --only inference,drogon --json "$R/bench.json" --update --out "$R/bench.md"
 fi
-if ! skip 6; then
-  step 6 "closed-loop suite (200 episodes per pair) and DROGON with analytic frames"
-  $DS closed-loop --planner idm,prediction --predictor const-vel,oracle,drogon \
-    --scenarios urban-4way-signal,priority-4way --episodes 100 --seed 0 --workers 2 --samples 20 \
-    --env-config '{"time_limit_s": 40}' --by-scenario --plot docs/img/closed_loop_suite.png \
-    --json "$R/closed_loop_suite.json"
-  $DS closed-loop --planner prediction --predictor drogon --frames analytic \
-    --scenarios urban-4way-signal,priority-4way --episodes 100 --seed 0 --workers 2 --samples 20 \
-    --env-config '{"time_limit_s": 40}' --by-scenario --json "$R/closed_loop_drogon_analytic.json"
-fi
-if ! skip 7; then
-  step 7 "closed loop built on the suite: seeds 1 to 4, paired, hold-back, in-loop, sweeps, video"
-  for s in 1 2 3 4; do
-    $DS closed-loop --planner prediction --predictor drogon \
-      --scenarios urban-4way-signal,priority-4way --episodes 100 --seed $s --workers 2 \
-      --samples 20 --env-config '{"time_limit_s": 40}' --json "$R/closed_loop_suite_seed$s.json" --update
-  done
-  $DS compare "$R/closed_loop_suite.json" "$R/closed_loop_suite_seed1.json" "$R/closed_loop_suite_seed2.json" \
-    "$R/closed_loop_suite_seed3.json" "$R/closed_loop_suite_seed4.json" \
-    --a prediction:const-vel --b prediction:drogon --by-scenario \
-    --plot docs/img/closed_loop_paired.png --json "$R/closed_loop_paired.json"
-  $DS compare "$R/closed_loop_suite.json" "$R/closed_loop_suite_seed3.json" "$R/closed_loop_suite_seed4.json" \
-    --a prediction:const-vel --b prediction:drogon --json "$R/closed_loop_paired_held_out.json"
-  rm -f "$R/closed_loop_hold_back.json" "$R/closed_loop_hold_back_model.json" \
-    "$R/closed_loop_body_margin.json" "$R/closed_loop_risk_sweep.json"
-  $PY bench/hold_back.py --scenarios urban-4way-signal,priority-4way --episodes 100 \
-    --predictors const-vel,drogon --json "$R/closed_loop_hold_back.json"
-  $PY bench/hold_back.py --scenarios urban-4way-signal,priority-4way --episodes 100 \
-    --predictors const-vel,drogon --predictor-config '{"drogon": {"standing": "model"}}' \
-    --json "$R/closed_loop_hold_back_model.json"
-  $PY bench/in_loop_accuracy.py --scenarios urban-4way-signal,priority-4way --episodes 5 \
-    --seed 0 --json "$R/in_loop_accuracy.json"
-  $PY bench/planner_sweep.py --grid body=boxes,discs --grid safety_margin_m=1.0,0.75,0.5 \
-    --json "$R/closed_loop_body_margin.json"
-  $PY bench/planner_sweep.py --grid max_risk=0.1,0.2,0.3 --json "$R/closed_loop_risk_sweep.json"
-  $DS closed-loop --planner prediction --predictor drogon --scenarios urban-4way-signal \
-    --episodes 1 --seed 0 --samples 20 --env-config '{"time_limit_s": 40}' --video docs/img/closed_loop
+if ! skip 6 || ! skip 7; then  # bench/refresh_closed_loop.sh, DROGON's rows only
+  step "6-7" "the closed loop (bench/refresh_closed_loop.sh, WHAT=drogon)"
+  loop_skip=""
+  skip 6 && loop_skip="1"
+  skip 7 && loop_skip="$loop_skip 2 4 5 6"
+  WHAT=drogon SKIP="$loop_skip" bench/refresh_closed_loop.sh
 fi
 if ! skip 8; then
   step 8 "BEV gap"

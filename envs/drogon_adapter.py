@@ -134,6 +134,29 @@ def snap_drift(xy_m: np.ndarray, at_m: np.ndarray, drift_m: float) -> np.ndarray
     return xy
 
 
+def _nearest_aligned(candidates, xy_m: np.ndarray, yaw_rad: float):
+    """Of ``(key, path, width)`` candidates (paths of None skipped), the one whose path is
+    nearest to the point ``xy_m``, as ``(key, path, lateral offset, width)``, if the point
+    is within half its width and ``yaw_rad`` within :data:`LANE_KEEP_MAX_ANGLE_RAD` of the
+    path's heading there; else None."""
+    best = None
+    for key, path, width in candidates:
+        if path is None:
+            continue
+        s, lat = path.project(xy_m)
+        if best is None or abs(float(lat)) < abs(best[2]):
+            best = (key, path, float(lat), float(s), width)
+    if best is None:
+        return None
+    key, path, lat0, s0, width = best
+    if abs(lat0) >= 0.5 * float(width):  # not on it
+        return None
+    dh = float(path.heading_at(s0)) - float(yaw_rad)
+    if abs(np.arctan2(np.sin(dh), np.cos(dh))) > LANE_KEEP_MAX_ANGLE_RAD:
+        return None
+    return key, path, lat0, width
+
+
 class CheckpointMismatch(ValueError):
     """A checkpoint's BEV settings differ from the env's; the message names them."""
 
@@ -308,8 +331,10 @@ class DrogonEnvPredictor:
         self.check_env(env)
         ids = tuple(agent_ids)
         now = env.sim.time_s
-        if not ids:
-            return WorldPrediction.empty(ids, num_samples, horizon_steps, now)
+        if not ids:  # nothing to ask the model: its own output is empty too
+            empty = WorldPrediction.empty(ids, num_samples, horizon_steps, now)
+            self.last_model_prediction, self.last_handed_over = empty, ()
+            return empty
         sample = self.renderer(env).scene_sample(env, ids, self.cfg.tau)
         p = self.impl.predict(sample, k=num_samples).to_world(sample.world_from_local)
         xy, _covered = resample_time(p.trajectories_m, p.dt_s, horizon_steps)
@@ -349,11 +374,10 @@ class DrogonEnvPredictor:
         return WorldPrediction(ids, xy, weights, model.intention, valid, now)
 
     @staticmethod
-    def _lanes_of(env, pred: WorldPrediction, skip: np.ndarray | None):
-        """``(row j of pred, agent row i, lane, lane path, lateral offset now)`` of each
-        valid, unskipped vehicle of :data:`LANE_KEEP_CLASSES` on a normal edge, within the
-        lane of it nearest to it, heading within :data:`LANE_KEEP_MAX_ANGLE_RAD` of it;
-        nothing for an env without ``agents`` and ``road``."""
+    def _vehicles(env, pred: WorldPrediction, skip: np.ndarray | None):
+        """``(row j of pred, agent row i, edge)`` of each valid, unskipped vehicle of
+        :data:`LANE_KEEP_CLASSES` on an edge of the env's road map; nothing for an env
+        without ``agents`` and ``road``."""
         ag, road = getattr(env, "agents", None), getattr(env, "road", None)
         if ag is None or road is None:  # an env without a road map
             return
@@ -368,26 +392,24 @@ class DrogonEnvPredictor:
             ):
                 continue
             edge = road.net.edges.get(ag.road_ids[i])
-            if edge is None or edge.function != "" or not edge.lanes:
+            if edge is not None:
+                yield j, i, edge
+
+    @staticmethod
+    def _lanes_of(env, pred: WorldPrediction, skip: np.ndarray | None):
+        """``(row j of pred, agent row i, lane, lane path, lateral offset now)`` of each
+        valid, unskipped vehicle of :data:`LANE_KEEP_CLASSES` on a normal edge, within the
+        lane of it nearest to it, heading within :data:`LANE_KEEP_MAX_ANGLE_RAD` of it;
+        nothing for an env without ``agents`` and ``road``."""
+        road = getattr(env, "road", None)
+        for j, i, edge in DrogonEnvPredictor._vehicles(env, pred, skip):
+            if edge.function != "" or not edge.lanes:
                 continue
-            pos = ag.xy_m[i]
-            best = None
-            for ln in edge.lanes:
-                path = road.lane_path(ln.id)
-                if path is None:
-                    continue
-                s, lat = path.project(pos)
-                if best is None or abs(float(lat)) < abs(best[2]):
-                    best = (ln, path, float(lat), float(s))
-            if best is None:
-                continue
-            ln, path, lat0, s0 = best
-            if abs(lat0) >= 0.5 * ln.width_m:  # not on a lane of its edge
-                continue
-            dh = float(path.heading_at(s0)) - float(ag.yaw_rad[i])
-            if abs(np.arctan2(np.sin(dh), np.cos(dh))) > LANE_KEEP_MAX_ANGLE_RAD:
-                continue
-            yield j, i, ln, path, lat0
+            lanes = ((ln, road.lane_path(ln.id), ln.width_m) for ln in edge.lanes)
+            found = _nearest_aligned(lanes, env.agents.xy_m[i], env.agents.yaw_rad[i])
+            if found is not None:
+                ln, path, lat0, _ = found
+                yield j, i, ln, path, lat0
 
     @staticmethod
     def _connections_of(env, pred: WorldPrediction, skip: np.ndarray | None):
@@ -397,39 +419,19 @@ class DrogonEnvPredictor:
         is nearest to it, within half its lane's width and its heading within
         :data:`LANE_KEEP_MAX_ANGLE_RAD` of the path's; nothing for an env without
         ``agents`` and a ``road`` with ``connections_via``."""
-        ag, road = getattr(env, "agents", None), getattr(env, "road", None)
+        road = getattr(env, "road", None)
         via = getattr(road, "connections_via", None)
-        if ag is None or via is None:
+        if via is None:
             return
-        row = {v: i for i, v in enumerate(ag.ids)}
-        for j, vid in enumerate(pred.agent_ids):
-            i = row.get(vid)
-            if (
-                i is None
-                or not pred.valid[j]
-                or (skip is not None and skip[j])
-                or int(ag.agent_class[i]) not in LANE_KEEP_CLASSES
-            ):
+        for j, i, edge in DrogonEnvPredictor._vehicles(env, pred, skip):
+            if edge.function != "internal":
                 continue
-            edge_id = ag.road_ids[i]
-            edge = road.net.edges.get(edge_id)
-            if edge is None or edge.function != "internal":
-                continue
-            best = None
-            for c in via(edge_id):
-                s, lat = c.path.project(ag.xy_m[i])
-                if best is None or abs(float(lat)) < abs(best[1]):
-                    best = (c, float(lat), float(s))
-            if best is None:
-                continue
-            c, lat0, s0 = best
-            width = float(road.lane_width_m(c.from_lane))
-            if abs(lat0) >= 0.5 * width:
-                continue
-            dh = float(c.path.heading_at(s0)) - float(ag.yaw_rad[i])
-            if abs(np.arctan2(np.sin(dh), np.cos(dh))) > LANE_KEEP_MAX_ANGLE_RAD:
-                continue
-            yield j, i, c, width
+            ag = env.agents
+            conns = ((c, c.path, road.lane_width_m(c.from_lane)) for c in via(ag.road_ids[i]))
+            found = _nearest_aligned(conns, ag.xy_m[i], ag.yaw_rad[i])
+            if found is not None:
+                c, _, _, width = found
+                yield j, i, c, float(width)
 
     @staticmethod
     def keep_lanes(

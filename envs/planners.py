@@ -273,6 +273,11 @@ class PredictionPlannerParams:
             safe is taken, however far off the conflict (one that stops the ego short of
             it, where comfortable braking would bring it slowly into the junction and the
             others' path); none safe: as without it.
+        touch_tiebreak_inside: among equally risky profiles, prefer the one least likely
+            to make the bodies touch inside the junction too, not only before it (an
+            oncoming car that passes close in front of an ego waiting in the junction to
+            turn is no reason to move on into its path); False (the default, for now):
+            inside the junction the faster of them.
         creep_after_s, creep_accel_mps2: after standing this long with no safe
             profile that moves it on, the ego creeps on (targets up to
             ``creep_accel_mps2``) as long as the bodies would not touch within
@@ -298,6 +303,7 @@ class PredictionPlannerParams:
     yellow_decel_mps2: float = 3.0
     emergency_within_s: float = 1.0
     emergency_before_entry: bool = False
+    touch_tiebreak_inside: bool = False
     creep_after_s: float = 3.0
     creep_accel_mps2: float = 0.5
     dt_s: float = DT_S
@@ -705,12 +711,13 @@ class PredictionAwarePlanner(Planner):
        ``emergency_within_s``; with ``emergency_before_entry``, before a junction
        that comfortable braking no longer stops it short of, the fastest safe
        emergency target is taken however far off the conflict is (the ego stops
-       short rather than brake comfortably into the junction and the others' path). The least risky profile is taken; on ties, before
-       the junction, the one least likely to make the bodies touch (the risk
-       without the margin: an agent that passes close in front of a waiting ego
-       is no reason to move off), then the faster (a profile that cannot avoid a conflict should at
-       least clear it sooner; braking that only postpones it leaves the ego
-       hesitating in the way). **Creeping:** after ``creep_after_s`` standing
+       short rather than brake comfortably into the junction and the others'
+       path). The least risky profile is taken; on ties, the one least likely to
+       make the bodies touch before the junction (the risk without the margin: an
+       agent that passes close in front of a waiting ego is no reason to move off;
+       with ``touch_tiebreak_inside``, inside the junction too), then the faster
+       (a profile that cannot avoid a conflict should at least clear it sooner;
+       braking that only postpones it leaves the ego hesitating in the way). **Creeping:** after ``creep_after_s`` standing
        with no profile that moves it on safely although nothing (leader, light,
        stop line) holds it (a standoff: the others wait for the ego, the ego
        for them), the ego creeps on at up to ``creep_accel_mps2`` as long
@@ -898,7 +905,8 @@ class PredictionAwarePlanner(Planner):
         touch: dict[float, float] = {}
         # the least risky; before the junction, then the least likely to touch; the faster
         outside = float(obs["ego"][_E["dist_to_entry_m"]]) > 0.0
-        worst = lambda x: (risks[x], touch.get(x, 0.0) if outside else 0.0, -x)  # noqa: E731
+        by_touch = outside or p.touch_tiebreak_inside
+        worst = lambda x: (risks[x], touch.get(x, 0.0) if by_touch else 0.0, -x)  # noqa: E731
         if safe:
             target = min(max(safe), a_cap)
         elif min(self.last_soon_risks.values()) > p.max_risk:  # a conflict within the second

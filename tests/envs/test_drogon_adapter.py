@@ -114,6 +114,10 @@ def test_agents_that_leave_the_grid_are_handed_over_to_const_vel(tiny_config, sc
     assert not np.allclose(raw.xy_m[0], cv.xy_m[0], atol=0.5)  # the model's own, elsewhere
     np.testing.assert_allclose(handed.xy_m[1], raw.xy_m[1], atol=1e-5)  # inside: DROGON's
     assert handed.valid.all()
+    # no agent to predict: nothing handed over, and the model's own output is empty too
+    none = pred.predict(env, (), num_samples=3, horizon_steps=40)
+    assert pred.last_handed_over == () and pred.last_model_prediction is none
+    assert none.agent_ids == () and none.time_s == handed.time_s
 
 
 def test_standing_agents_are_handed_over_by_default(tiny_config, scene):

@@ -181,6 +181,23 @@ def test_emergency_before_entry_stops_short_of_a_conflict_comfort_cannot_avoid()
     assert inside.act(_with_pred(obs, {0: slow}))[0] == pytest.approx(a_plain)
 
 
+def test_touch_tiebreak_inside_holds_an_ego_that_would_move_into_a_crossing_car():
+    # The ego stands 2 m inside the junction. A car crosses its path from the left in
+    # about 1.9 s, its near side 0.3 m ahead of the ego's nose: every profile comes within
+    # the 0.5 m margin (all equally risky), and only those that move the ego on touch it.
+    obs = _obs(speed=0.0)
+    obs["ego"][5] = -2.0
+    cross = np.stack([_line(3.45, 15.0, 0.0, -8.0)] * K)
+    pred = _with_pred({**obs, "agents": _obs(agents=[(3.45, 15.0, 0.0, -8.0)])["agents"]},
+                      {0: cross})  # fmt: skip
+    plain = PredictionAwarePlanner()
+    assert plain.act(pred)[0] > 0.0  # the faster of equally risky profiles: on into it
+    assert min(plain.last_risks.values()) == 1.0
+    assert plain.last_contact_risks[0.0] == 0.0 and plain.last_contact_risks[2.0] == 1.0
+    held = PredictionAwarePlanner(touch_tiebreak_inside=True)
+    assert held.act(pred)[0] <= 0.0
+
+
 def test_prediction_planner_uses_every_weighted_sample():
     # K = 20 samples of one crossing car: 7 of them (weight 0.35 in all) cross the
     # ego's path, the other 13 turn away; the risk of driving on is their weight.
