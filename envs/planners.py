@@ -903,7 +903,8 @@ class PredictionAwarePlanner(Planner):
         safe = [a for a, r in risks.items() if r <= p.max_risk]
         hard = False
         touch: dict[float, float] = {}
-        # the least risky; before the junction, then the least likely to touch; the faster
+        # the least risky; then (before the junction, or inside it with
+        # touch_tiebreak_inside) the least likely to touch; then the faster
         outside = float(obs["ego"][_E["dist_to_entry_m"]]) > 0.0
         by_touch = outside or p.touch_tiebreak_inside
         worst = lambda x: (risks[x], touch.get(x, 0.0) if by_touch else 0.0, -x)  # noqa: E731
@@ -924,7 +925,6 @@ class PredictionAwarePlanner(Planner):
                 hard_risks = self.profile_risks(obs, emergency=True)  # stop short, not in
                 hard_safe = [a for a, r in hard_risks.items() if r <= p.max_risk]
             if hard_safe:
-                risks = {**risks, **hard_risks}
                 hard = True
                 target = min(max(hard_safe), a_cap)
             else:
