@@ -9,21 +9,19 @@ and :meth:`~SumoDrivingEnv._is_truncated`.
 from __future__ import annotations
 
 import logging
-import math
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs import fastgeom
-from envs import infractions as I
 from envs import metrics as M
 from envs.actions import EgoCommand, make_action_type
 from envs.config import IntersectionConfig
 from envs.ego import EGO_ID, Ego, EgoInsertionError
-from envs.episode import CollisionEvent, EpisodeLog
-from envs.observations import SIGNAL_RANGE_M, EgoView, make_observation_types, nearest_agents
+from envs.ego_side import EgoSide
+from envs.episode import EpisodeLog
+from envs.observations import make_observation_types
 from envs.road import road_map
 from envs.scenario_source import demand_end_s, resolve_scenario
 from envs.traffic import AgentBook, AgentFrame, History
@@ -45,15 +43,15 @@ REUSE_GAP_S = (2.0, 6.0)
 SUMO_EXTRA_ARGS = ("--end", "1e7", "--save-state.precision", "17")
 """SUMO options of the env: no end time (episodes end by themselves); full-precision
 saved states, so the oracle's look-ahead restores the exact state."""
-_SIGNAL = {"r": 1.0, "R": 1.0, "u": 1.0, "y": 0.5, "Y": 0.5}
 
 
 class EnvError(RuntimeError):
     """The env cannot run (for example a second libsumo simulation in one process)."""
 
 
-class SumoDrivingEnv(gym.Env):
-    """Base class: one SUMO simulation, one ego, hooks for reward and termination."""
+class SumoDrivingEnv(EgoSide, gym.Env):
+    """Base class: one SUMO simulation, one ego, hooks for reward and termination; its own
+    scene (:class:`envs.ego_side.EgoSide`)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
@@ -85,19 +83,21 @@ class SumoDrivingEnv(gym.Env):
         self.observed_ids: tuple[str, ...] = ()
         self.episode = EpisodeLog()
         self.render_overlays: dict = {}
-        self._entry_time: dict[str, float] = {}
-        self._junction_prefix = f":{self.files.junction_id}_"
+        self.entry_time: dict[str, float] = {}
+        self.junction_prefix = f":{self.files.junction_id}_"
         self._t0 = 0.0
-        self._corner_cache: tuple = (None, None)
-        self._ego_diag_m = math.hypot(self.config.ego_length_m, self.config.ego_width_m)
         self._done = True
         self._seed: int | None = None
         self._demand_end_s = demand_end_s(Path(self.files.sumocfg))
         junction = self.road.net.junctions.get(self.files.junction_id)
         self.junction_control = junction.type if junction is not None else ""
-        self._has_tls = bool(self.road.net.tls_ids)
-        self._signal_cache: tuple[float, str, float] = (math.nan, "", SIGNAL_RANGE_M)
-        self._stop_done = False
+        self.has_tls = bool(self.road.net.tls_ids)
+        self._begin_ego_side()
+
+    @property
+    def scene(self) -> SumoDrivingEnv:
+        """The intersection the ego drives in (:class:`envs.ego_side.EgoSide`): the env."""
+        return self
 
     # ------------------------------------------------------------------ hooks
     def _reward(self, progress_delta_m: float, termination: str) -> float:
@@ -118,10 +118,9 @@ class SumoDrivingEnv(gym.Env):
         self._seed = seed
         rng = self.np_random
         self.history.clear()
-        self._entry_time = {}
+        self.entry_time = {}
         self.render_overlays = {}
-        self._stop_done = False
-        self._signal_cache = (math.nan, "", SIGNAL_RANGE_M)
+        self._begin_ego_side()
         if options:
             self.ego.config = IntersectionConfig.coerce(
                 self.config,
@@ -148,12 +147,12 @@ class SumoDrivingEnv(gym.Env):
             # The running traffic jammed every start: begin again with fresh traffic.
             log.info("no room for the ego in the running traffic; restarting SUMO")
             self.history.clear()
-            self._entry_time = {}
+            self.entry_time = {}
             self._prepare_traffic(rng, False)
             self.ego.insert(
                 self.sim, rng, lambda f: self._observe_traffic(f, rng, ego_present=False)
             )
-        self.history.ego[-1] = self._ego_pose()
+        self.history.ego[-1] = self.ego_pose()
         self._t0 = self.sim.time_s
         self._done = False
         self.episode = EpisodeLog(
@@ -164,8 +163,8 @@ class SumoDrivingEnv(gym.Env):
             junction_control=self.junction_control,
         )
         self._note_entry(EGO_ID, self.ego.state.road_id)
-        self._log_step(offroad_m=self._offroad_m())
-        return self._observation(), self._info(termination="", clipped=False)
+        self.log_step(offroad_m=self.offroad_m())
+        return self.ego_observation(), self._info(termination="", clipped=False)
 
     def step(self, action):
         if self._done or self.sim is None:
@@ -199,7 +198,7 @@ class SumoDrivingEnv(gym.Env):
             info["episode_log"] = self.episode
             if self.episode.error:
                 info["error"] = self.episode.error
-        return self._observation(), float(reward), terminated, truncated, info
+        return self.ego_observation(), float(reward), terminated, truncated, info
 
     def _prepare_traffic(self, rng: np.random.Generator, reuse: bool) -> None:
         """Restart SUMO and warm it up, or (``reuse``) keep it and leave a short gap."""
@@ -275,11 +274,11 @@ class SumoDrivingEnv(gym.Env):
             self.history.ego[-1] = None
             self.episode.termination = "ego_lost"
             return "ego_lost"
-        self.history.ego[-1] = self._ego_pose()
+        self.history.ego[-1] = self.ego_pose()
         self._note_entry(EGO_ID, self.ego.state.road_id)
-        collided = self._collisions(frame)
-        offroad = self._offroad_m()
-        self._log_step(offroad)
+        collided = self.record_collisions(frame)
+        offroad = self.offroad_m()
+        self.log_step(offroad)
         reason = self._is_terminated(collided, offroad)
         if reason:
             self.episode.termination = reason
@@ -308,191 +307,13 @@ class SumoDrivingEnv(gym.Env):
         self._reckless(frame, rng)
         self.agents = self.book.frame(frame, EGO_ID)
         for vid, road in zip(self.agents.ids, self.agents.road_ids, strict=True):
-            if road.startswith(self._junction_prefix) and vid not in self._entry_time:
-                self._entry_time[vid] = frame.time_s
+            if road.startswith(self.junction_prefix) and vid not in self.entry_time:
+                self.entry_time[vid] = frame.time_s
         self.history.push(self.agents, None)
 
     def _note_entry(self, vid: str, road: str) -> None:
-        if road.startswith(self._junction_prefix) and vid not in self._entry_time:
-            self._entry_time[vid] = self.sim.time_s
-
-    def _ego_pose(self) -> tuple[float, float, float, float]:
-        st = self.ego.state
-        return (float(st.xy_m[0]), float(st.xy_m[1]), st.yaw_rad, st.speed_mps)
-
-    def _ego_corners(self) -> np.ndarray:
-        st = self.ego.state
-        key = (float(st.xy_m[0]), float(st.xy_m[1]), st.yaw_rad)
-        if self._corner_cache[0] != key:
-            c, s = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
-            hl, hw = 0.5 * self.config.ego_length_m, 0.5 * self.config.ego_width_m
-            x, y = key[0], key[1]
-            self._corner_cache = (
-                key,
-                np.array(
-                    [
-                        [x + c * hl - s * hw, y + s * hl + c * hw],
-                        [x - c * hl - s * hw, y - s * hl + c * hw],
-                        [x - c * hl + s * hw, y - s * hl - c * hw],
-                        [x + c * hl + s * hw, y + s * hl - c * hw],
-                    ]
-                ),
-            )
-        return self._corner_cache[1]
-
-    def _offroad_m(self) -> float:
-        d = self.road.drivable  # = d.distance_outside_m(corners).max(), compiled
-        return fastgeom.max_outside_m(self._ego_corners(), d.origin_xy_m, d.res_m, d.outside_m)
-
-    def _collisions(self, frame: FrameState) -> bool:
-        ag = self.agents
-        others = {b if a == EGO_ID else a: "sumo" for a, b in frame.collisions if EGO_ID in (a, b)}
-        if ag.ids:
-            st = self.ego.state
-            # = box_corners + boxes_overlap for the boxes near enough to touch (compiled)
-            for k in fastgeom.overlapping(
-                self._ego_corners(), ag.xy_m, ag.yaw_rad, ag.length_m, ag.width_m,
-                st.xy_m, 0.5 * self._ego_diag_m,
-            ):  # fmt: skip
-                others.setdefault(ag.ids[k], "geometry")
-        if not others:
-            return False
-        st = self.ego.state
-        row = {v: i for i, v in enumerate(ag.ids)}
-        for oid, source in sorted(others.items()):
-            i = row.get(oid)
-            if i is None:
-                continue
-            fault, kind = M.ego_at_fault(
-                st.xy_m,
-                st.yaw_rad,
-                st.speed_mps,
-                ag.xy_m[i],
-                float(ag.yaw_rad[i]),
-                self._entry_time.get(EGO_ID),
-                self._entry_time.get(oid),
-            )
-            self.episode.collisions.append(
-                CollisionEvent(frame.time_s, oid, int(ag.agent_class[i]), fault, kind, source)
-            )
-        return bool(self.episode.collisions)
-
-    def _junction_row(self) -> tuple[bool, float, str, float]:
-        """In the junction, front-to-stop-line distance (m), next signal character and
-        heading error (rad) of the ego now (the inputs of :mod:`envs.infractions`)."""
-        e, st = self.ego, self.ego.state
-        inside = st.road_id.startswith(self._junction_prefix)
-        front = e.entry_s_m - e.s_m - 0.5 * self.config.ego_length_m
-        signal = ""
-        if self._has_tls and not inside and front < SIGNAL_RANGE_M:
-            signal = self._next_signal()[0]
-        if (
-            not self._stop_done
-            and st.speed_mps < I.STOP_SPEED_MPS
-            and -0.5 <= front <= I.STOP_ZONE_M
-            and not inside
-        ):
-            self._stop_done = True
-        err = 0.0
-        if self.action_type.steering:  # lane-following actions keep the ego on its lanes
-            h = self.road.lane_heading_rad(st.lane_id, st.xy_m)
-            if h is not None:
-                err = abs((st.yaw_rad - h + math.pi) % (2 * math.pi) - math.pi)
-        return inside, front, signal, err
-
-    def _next_signal(self) -> tuple[str, float]:
-        """SUMO state character and distance (m, from the ego's front) of the ego's next
-        traffic-light link within :data:`SIGNAL_RANGE_M` (``("", SIGNAL_RANGE_M)`` if none);
-        read once per simulation step."""
-        t = self.sim.time_s if self.sim is not None else math.nan
-        if self._signal_cache[0] != t:
-            ch, dist = "", SIGNAL_RANGE_M
-            try:
-                for _tls, _idx, d, state in self.sim.api.vehicle.getNextTLS(EGO_ID):
-                    if d <= SIGNAL_RANGE_M:
-                        ch, dist = state, float(d)
-                    break
-            except Exception:  # noqa: BLE001 - no signal information (e.g. ego just left)
-                pass
-            self._signal_cache = (t, ch, dist)
-        return self._signal_cache[1], self._signal_cache[2]
-
-    def _log_step(self, offroad_m: float) -> None:
-        st, ag = self.ego.state, self.agents
-        ttc = fastgeom.time_to_collision_s(  # = M.time_to_collision_s, compiled
-            st.xy_m,
-            st.yaw_rad,
-            st.speed_mps,
-            (self.config.ego_length_m, self.config.ego_width_m),
-            ag.xy_m,
-            ag.yaw_rad,
-            ag.speed_mps,
-            ag.length_m,
-            ag.width_m,
-            M.TTC_HORIZON_S,
-            M.TTC_STEP_S,
-            M.STOPPED_SPEED_MPS,
-            M.SAME_DIRECTION_RAD,
-        )
-        self.episode.append(
-            round(self.sim.time_s - self._t0, 6),
-            (float(st.xy_m[0]), float(st.xy_m[1])),
-            st.yaw_rad,
-            st.speed_mps,
-            st.accel_mps2,
-            self.ego.progress_m,
-            offroad_m,
-            ttc,
-            self.ego.speed_limit_mps,
-            *self._junction_row(),
-        )
-
-    # ------------------------------------------------------------------ observation
-    def ego_view(self) -> EgoView:
-        """The ego as observation types see it."""
-        e, st = self.ego, self.ego.state
-        sig, dist = 0.0, SIGNAL_RANGE_M
-        if self._has_tls:
-            ch, d = self._next_signal()
-            if ch:
-                sig, dist = _SIGNAL.get(ch, 0.0), d
-        elif self.junction_control in I.STOP_CONTROLS and not self._stop_done:
-            # An all-way stop is a red light until the ego has stood at its stop line.
-            front = e.entry_s_m - e.s_m - 0.5 * self.config.ego_length_m
-            if -1.0 < front < SIGNAL_RANGE_M and not st.road_id.startswith(self._junction_prefix):
-                sig, dist = 1.0, max(front, 0.0)
-        # Junction entry/exit and goal are measured on the reference path, the path
-        # ahead on the current lane: shift the lane path so both share the ego's position.
-        shift = e.lane_s_m - e.s_m
-        lane_path = e.lane_path
-        return EgoView(
-            xy_m=st.xy_m,
-            yaw_rad=st.yaw_rad,
-            speed_mps=st.speed_mps,
-            accel_mps2=st.accel_mps2,
-            length_m=self.config.ego_length_m,
-            width_m=self.config.ego_width_m,
-            speed_limit_mps=e.speed_limit_mps,
-            s_m=e.lane_s_m,
-            entry_s_m=e.entry_s_m + shift,
-            exit_s_m=e.exit_s_m + shift,
-            goal_s_m=e.goal_s_m + shift,
-            signal_state=sig,
-            signal_dist_m=dist,
-            path=lane_path,
-        )
-
-    def _observation(self) -> dict[str, np.ndarray]:
-        view = self.ego_view()
-        idx = nearest_agents(
-            view.xy_m, self.agents, self.config.max_agents, self.config.obs_range_m
-        )
-        self.observed_ids = tuple(self.agents.ids[i] for i in idx)
-        self._last_view = view
-        out: dict[str, np.ndarray] = {}
-        for o in self.obs_types:
-            out.update(o.observe(view, self.agents, idx, self))
-        return out
+        if road.startswith(self.junction_prefix) and vid not in self.entry_time:
+            self.entry_time[vid] = self.sim.time_s
 
     def _info(self, termination: str, clipped: bool) -> dict:
         st = self.ego.state

@@ -3,9 +3,10 @@
 :class:`MultiEgoIntersectionEnv` puts N egos (:data:`MIN_EGOS`..:data:`MAX_EGOS`)
 into one simulation, each on its own route, with its own observation, action,
 reward and episode log; each sees the others as ordinary agents. The per-ego
-bookkeeping (:class:`EgoSlot`) uses the same pieces as the single-ego env
-(:class:`envs.ego.Ego`, the observation and action types, the collision, TTC and
-at-fault tests, the infraction rows), so an ego's metrics mean the same here.
+bookkeeping (:class:`EgoSlot`) is the single-ego env's (:class:`envs.ego.Ego`,
+:class:`envs.ego_side.EgoSide`: the collision, off-road, TTC and at-fault tests, the
+infraction rows, the observation; the observation and action types), so an ego's metrics
+mean the same here.
 
 An ego whose episode ends (collision, off-road, arrival, lost, time limit) is taken
 out of SUMO and out of ``agents``; an action for it is refused by name.
@@ -14,7 +15,6 @@ out of SUMO and out of ``agents``; an action for it is refused by name.
 from __future__ import annotations
 
 import logging
-import math
 import warnings
 from pathlib import Path
 
@@ -24,15 +24,14 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from envs import infractions as I
 from envs import metrics as M
 from envs.actions import make_action_type
 from envs.config import IntersectionConfig
 from envs.ego import Ego
-from envs.episode import CollisionEvent, EpisodeLog
-from envs.geometry import box_corners, boxes_overlap
-from envs.intersection_env import _SIGNAL, RECKLESS_PARAMS, SUMO_EXTRA_ARGS, EnvError
-from envs.observations import SIGNAL_RANGE_M, EgoView, make_observation_types, nearest_agents
+from envs.ego_side import EgoSide
+from envs.episode import EpisodeLog
+from envs.intersection_env import RECKLESS_PARAMS, SUMO_EXTRA_ARGS, EnvError
+from envs.observations import make_observation_types
 from envs.road import road_map
 from envs.scenario_source import resolve_scenario
 from envs.traffic import AgentBook, AgentFrame, History
@@ -52,7 +51,7 @@ RESET_OPTIONS = ("routes",)
 (origin arm, destination arm)."""
 
 
-class EgoSlot(gym.Env):
+class EgoSlot(EgoSide, gym.Env):
     """One ego of the multi-ego env, with the attributes predictors and the prediction
     wrapper read from a single-ego env (``sim``, ``history``, ``agents``, ``road``,
     ``observed_ids``, ``files``, ``render_overlays``): wrap it in
@@ -82,13 +81,18 @@ class EgoSlot(gym.Env):
         self.observed_ids: tuple[str, ...] = ()
         self.render_overlays: dict = {}
         self.done = True
-        self._last_view: EgoView | None = None
-        self._stop_done = False
-        self._signal_cache: tuple[float, str, float] = (math.nan, "", SIGNAL_RANGE_M)
+        self._t0 = 0.0
+        self._begin_ego_side()
 
     @property
     def sim(self) -> SumoSimulation | None:
         return self.multi.sim
+
+    @property
+    def scene(self) -> MultiEgoIntersectionEnv:
+        """The intersection the ego drives in (:class:`envs.ego_side.EgoSide`): the
+        multi-ego env."""
+        return self.multi
 
     @property
     def road(self):
@@ -105,8 +109,7 @@ class EgoSlot(gym.Env):
     def begin(self, t0: float) -> None:
         m = self.multi
         self.done = False
-        self._stop_done = False
-        self._signal_cache = (math.nan, "", SIGNAL_RANGE_M)
+        self._begin_ego_side()
         self.episode = EpisodeLog(
             scenario=m.files.name,
             seed=m.seed,
@@ -114,151 +117,12 @@ class EgoSlot(gym.Env):
             route_length_m=self.ego.route_length_m,
             junction_control=m.junction_control,
         )
-        self.t0 = t0
+        self._t0 = t0
 
     def see(self, frame: FrameState) -> None:
         """The other agents of ``frame`` (this ego excluded), into the history."""
         self.agents = self.multi.book.frame(frame, self.ego.vid)
-        self.history.push(self.agents, self.pose() if self.ego.state is not None else None)
-
-    def pose(self) -> tuple[float, float, float, float]:
-        st = self.ego.state
-        return (float(st.xy_m[0]), float(st.xy_m[1]), st.yaw_rad, st.speed_mps)
-
-    def next_signal(self) -> tuple[str, float]:
-        t = self.sim.time_s if self.sim is not None else math.nan
-        if self._signal_cache[0] != t:
-            ch, dist = "", SIGNAL_RANGE_M
-            try:
-                for _tls, _idx, d, state in self.sim.api.vehicle.getNextTLS(self.ego.vid):
-                    if d <= SIGNAL_RANGE_M:
-                        ch, dist = state, float(d)
-                    break
-            except Exception:  # noqa: BLE001 - no signal information
-                pass
-            self._signal_cache = (t, ch, dist)
-        return self._signal_cache[1], self._signal_cache[2]
-
-    def _front_to_entry_m(self) -> float:
-        return self.ego.entry_s_m - self.ego.s_m - 0.5 * self.config.ego_length_m
-
-    def junction_row(self) -> tuple[bool, float, str, float]:
-        m, st = self.multi, self.ego.state
-        inside = st.road_id.startswith(m.junction_prefix)
-        front = self._front_to_entry_m()
-        signal = self.next_signal()[0] if m.has_tls and not inside else ""
-        if (
-            not self._stop_done
-            and st.speed_mps < I.STOP_SPEED_MPS
-            and -0.5 <= front <= I.STOP_ZONE_M
-            and not inside
-        ):
-            self._stop_done = True
-        err = 0.0
-        if m.action_type.steering:
-            h = m.road.lane_heading_rad(st.lane_id, st.xy_m)
-            if h is not None:
-                err = abs((st.yaw_rad - h + math.pi) % (2 * math.pi) - math.pi)
-        return inside, front, signal, err
-
-    def corners(self) -> np.ndarray:
-        st = self.ego.state
-        return box_corners(
-            np.asarray(st.xy_m)[None], np.array([st.yaw_rad]),
-            self.config.ego_length_m, self.config.ego_width_m,
-        )[0]  # fmt: skip
-
-    def offroad_m(self) -> float:
-        return float(self.multi.road.drivable.distance_outside_m(self.corners()).max())
-
-    def collisions(self, frame: FrameState) -> bool:
-        """Record this step's collisions of this ego (SUMO's report or box overlap)."""
-        vid, ag, st = self.ego.vid, self.agents, self.ego.state
-        others = {b if a == vid else a: "sumo" for a, b in frame.collisions if vid in (a, b)}
-        if ag.ids:
-            d = np.hypot(ag.xy_m[:, 0] - st.xy_m[0], ag.xy_m[:, 1] - st.xy_m[1])
-            diag = math.hypot(self.config.ego_length_m, self.config.ego_width_m)
-            near = np.flatnonzero(d <= 0.5 * (diag + np.hypot(ag.length_m, ag.width_m)))
-            if near.size:
-                boxes = box_corners(
-                    ag.xy_m[near], ag.yaw_rad[near], ag.length_m[near], ag.width_m[near]
-                )
-                for k in near[boxes_overlap(self.corners(), boxes)]:
-                    others.setdefault(ag.ids[k], "geometry")
-        row = {v: i for i, v in enumerate(ag.ids)}
-        entry = self.multi.entry_time
-        for oid, source in sorted(others.items()):
-            i = row.get(oid)
-            if i is None:
-                continue
-            fault, kind = M.ego_at_fault(
-                st.xy_m, st.yaw_rad, st.speed_mps, ag.xy_m[i], float(ag.yaw_rad[i]),
-                entry.get(vid), entry.get(oid),
-            )  # fmt: skip
-            self.episode.collisions.append(
-                CollisionEvent(frame.time_s, oid, int(ag.agent_class[i]), fault, kind, source)
-            )
-        return bool(self.episode.collisions)
-
-    def log_step(self, offroad_m: float) -> None:
-        st, ag, c = self.ego.state, self.agents, self.config
-        ttc = M.time_to_collision_s(
-            st.xy_m, st.yaw_rad, st.speed_mps, (c.ego_length_m, c.ego_width_m),
-            ag.xy_m, ag.yaw_rad, ag.speed_mps, ag.length_m, ag.width_m,
-        )  # fmt: skip
-        self.episode.append(
-            round(self.sim.time_s - self.t0, 6),
-            (float(st.xy_m[0]), float(st.xy_m[1])),
-            st.yaw_rad,
-            st.speed_mps,
-            st.accel_mps2,
-            self.ego.progress_m,
-            offroad_m,
-            ttc,
-            self.ego.speed_limit_mps,
-            *self.junction_row(),
-        )
-
-    # ------------------------------------------------------------------ observation
-    def view(self) -> EgoView:
-        m, e, st = self.multi, self.ego, self.ego.state
-        sig, dist = 0.0, SIGNAL_RANGE_M
-        if m.has_tls:
-            ch, d = self.next_signal()
-            if ch:
-                sig, dist = _SIGNAL.get(ch, 0.0), d
-        elif m.junction_control in I.STOP_CONTROLS and not self._stop_done:
-            front = self._front_to_entry_m()
-            if -1.0 < front < SIGNAL_RANGE_M and not st.road_id.startswith(m.junction_prefix):
-                sig, dist = 1.0, max(front, 0.0)
-        shift = e.lane_s_m - e.s_m
-        return EgoView(
-            xy_m=st.xy_m,
-            yaw_rad=st.yaw_rad,
-            speed_mps=st.speed_mps,
-            accel_mps2=st.accel_mps2,
-            length_m=self.config.ego_length_m,
-            width_m=self.config.ego_width_m,
-            speed_limit_mps=e.speed_limit_mps,
-            s_m=e.lane_s_m,
-            entry_s_m=e.entry_s_m + shift,
-            exit_s_m=e.exit_s_m + shift,
-            goal_s_m=e.goal_s_m + shift,
-            signal_state=sig,
-            signal_dist_m=dist,
-            path=e.lane_path,
-        )
-
-    def observe(self) -> dict[str, np.ndarray]:
-        view = self.view()
-        c = self.config
-        idx = nearest_agents(view.xy_m, self.agents, c.max_agents, c.obs_range_m)
-        self.observed_ids = tuple(self.agents.ids[i] for i in idx)
-        self._last_view = view
-        out: dict[str, np.ndarray] = {}
-        for o in self.multi.obs_types:
-            out.update(o.observe(view, self.agents, idx, self))
-        return out
+        self.history.push(self.agents, self.ego_pose() if self.ego.state is not None else None)
 
 
 class MultiEgoIntersectionEnv(ParallelEnv):
@@ -377,7 +241,7 @@ class MultiEgoIntersectionEnv(ParallelEnv):
             s.begin(self._t0)
             self._note_entry(s.ego.vid, s.ego.state.road_id)
             s.log_step(s.offroad_m())
-            obs[a] = s.observe()
+            obs[a] = s.ego_observation()
             infos[a] = self._info(s, "")
         return obs, infos
 
@@ -419,7 +283,7 @@ class MultiEgoIntersectionEnv(ParallelEnv):
                 s.episode.termination = "time_limit"
             rewards[a] = self._reward(s, s.ego.s_m - s_before[a], reasons[a])
             terms[a], truncs[a] = bool(reasons[a]), bool(trunc)
-            obs[a] = s.observe()
+            obs[a] = s.ego_observation()
             infos[a] = self._info(s, reasons[a])
             if terms[a] or truncs[a]:
                 s.done = True
@@ -522,7 +386,7 @@ class MultiEgoIntersectionEnv(ParallelEnv):
             inserted.append(s)
         for s in inserted:
             s.ego.take_control(self.sim)
-            s.history.ego[-1] = s.pose()
+            s.history.ego[-1] = s.ego_pose()
 
     def _observe_traffic(self, frame: FrameState, rng: np.random.Generator) -> None:
         self.book.update(frame)
@@ -555,9 +419,9 @@ class MultiEgoIntersectionEnv(ParallelEnv):
             s.history.ego[-1] = None
             s.episode.termination = "ego_lost"
             return "ego_lost"
-        s.history.ego[-1] = s.pose()
+        s.history.ego[-1] = s.ego_pose()
         self._note_entry(s.ego.vid, s.ego.state.road_id)
-        collided = s.collisions(frame)
+        collided = s.record_collisions(frame)
         offroad = s.offroad_m()
         s.log_step(offroad)
         reason = ""
