@@ -276,8 +276,8 @@ class PredictionPlannerParams:
         touch_tiebreak_inside: among equally risky profiles, prefer the one least likely
             to make the bodies touch inside the junction too, not only before it (an
             oncoming car that passes close in front of an ego waiting in the junction to
-            turn is no reason to move on into its path); False (the default, for now):
-            inside the junction the faster of them.
+            turn is no reason to move on into its path); False: inside the junction
+            the faster of them (how the planner drove before the option existed).
         creep_after_s, creep_accel_mps2: after standing this long with no safe
             profile that moves it on, the ego creeps on (targets up to
             ``creep_accel_mps2``) as long as the bodies would not touch within
@@ -303,7 +303,7 @@ class PredictionPlannerParams:
     yellow_decel_mps2: float = 3.0
     emergency_within_s: float = 1.0
     emergency_before_entry: bool = False
-    touch_tiebreak_inside: bool = False
+    touch_tiebreak_inside: bool = True
     creep_after_s: float = 3.0
     creep_accel_mps2: float = 0.5
     dt_s: float = DT_S
@@ -318,6 +318,14 @@ class PredictionPlannerParams:
 
 
 BODY_MODELS = ("boxes", "discs")
+
+#: How a planner drove before a setting of it was recorded in the results: a result that
+#: lacks one of these settings ran with this value, not with today's default (the other
+#: settings a result lacks were added at the value that kept the planner as it was, their
+#: default). ``envs.suite.merge_results`` reads a result's missing settings so.
+SETTINGS_BEFORE_RECORDED: dict[str, dict[str, object]] = {
+    "prediction": {"touch_tiebreak_inside": False},
+}
 """Body models of the prediction-aware planner's risk test (``PredictionPlannerParams.body``)."""
 
 
@@ -713,9 +721,9 @@ class PredictionAwarePlanner(Planner):
        emergency target is taken however far off the conflict is (the ego stops
        short rather than brake comfortably into the junction and the others'
        path). The least risky profile is taken; on ties, the one least likely to
-       make the bodies touch before the junction (the risk without the margin: an
-       agent that passes close in front of a waiting ego is no reason to move off;
-       with ``touch_tiebreak_inside``, inside the junction too), then the faster
+       make the bodies touch (the risk without the margin: an agent that passes
+       close in front of a waiting ego is no reason to move off; with
+       ``touch_tiebreak_inside=False``, only before the junction), then the faster
        (a profile that cannot avoid a conflict should at least clear it sooner;
        braking that only postpones it leaves the ego hesitating in the way). **Creeping:** after ``creep_after_s`` standing
        with no profile that moves it on safely although nothing (leader, light,

@@ -580,13 +580,17 @@ def planner_settings(cfg: SuiteConfig) -> dict:
     return out
 
 
-def _default_planner_settings(name: str) -> dict:
-    """The settings planner ``name`` drives with by default, as stored (``{}`` for one
-    not registered or without ``settings``)."""
-    from envs.planners import PLANNERS
+def _unrecorded_planner_settings(name: str) -> dict:
+    """What planner ``name`` drove with where a result lacks a setting, as stored: its
+    default, except for the settings whose default changed after they were recorded
+    (:data:`envs.planners.SETTINGS_BEFORE_RECORDED`); ``{}`` for one not registered or
+    without ``settings``."""
+    from envs.planners import PLANNERS, SETTINGS_BEFORE_RECORDED
 
     factory = PLANNERS.get(name)
-    return _as_stored(factory.settings()) if hasattr(factory, "settings") else {}
+    if not hasattr(factory, "settings"):
+        return {}
+    return _as_stored({**factory.settings(), **SETTINGS_BEFORE_RECORDED.get(name, {})})
 
 
 def _as_stored(x):
@@ -615,8 +619,9 @@ def merge_results(old: dict, new: dict) -> dict:
             bad.append(("planner_settings", sa, sb))
     else:
         for n in sorted(set(sa) & set(sb)):
-            # a setting one side lacks (run before the setting existed) is at its default
-            dflt = _default_planner_settings(n)
+            # a setting one side lacks (run before the setting existed) is at the value
+            # the planner drove with then
+            dflt = _unrecorded_planner_settings(n)
             bad += [
                 (f"planner_settings[{n}][{k}]", sa[n].get(k), sb[n].get(k))
                 for k in sorted(set(sa[n]) | set(sb[n]))

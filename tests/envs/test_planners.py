@@ -190,11 +190,11 @@ def test_touch_tiebreak_inside_holds_an_ego_that_would_move_into_a_crossing_car(
     cross = np.stack([_line(3.45, 15.0, 0.0, -8.0)] * K)
     pred = _with_pred({**obs, "agents": _obs(agents=[(3.45, 15.0, 0.0, -8.0)])["agents"]},
                       {0: cross})  # fmt: skip
-    plain = PredictionAwarePlanner()
+    plain = PredictionAwarePlanner(touch_tiebreak_inside=False)
     assert plain.act(pred)[0] > 0.0  # the faster of equally risky profiles: on into it
     assert min(plain.last_risks.values()) == 1.0
     assert plain.last_contact_risks[0.0] == 0.0 and plain.last_contact_risks[2.0] == 1.0
-    held = PredictionAwarePlanner(touch_tiebreak_inside=True)
+    held = PredictionAwarePlanner()  # the default
     assert held.act(pred)[0] <= 0.0
 
 

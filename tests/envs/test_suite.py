@@ -121,6 +121,16 @@ def test_merging_replaces_the_pairs_run_again_and_keeps_the_others():
     changed["config"]["planner_settings"] = _settings(["prediction"], emergency_within_s=2.0)
     with pytest.raises(SuiteError, match=r"\[emergency_within_s\]: None -> 2.0"):
         merge_results(older, changed)
+    # a setting recorded only once it existed, whose default changed since, is read at
+    # the value the planner drove with before: results that lack it do not merge with
+    # a run at today's default
+    del older["config"]["planner_settings"]["prediction"]["touch_tiebreak_inside"]
+    assert _settings(["prediction"])["prediction"]["touch_tiebreak_inside"] is True
+    with pytest.raises(SuiteError, match=r"\[touch_tiebreak_inside\]: None -> True"):
+        merge_results(older, new)
+    before = _result([("prediction", "drogon")])
+    before["config"]["planner_settings"] = _settings(["prediction"], touch_tiebreak_inside=False)
+    assert len(merge_results(older, before)["rows"]) == 4
     # results that do not say what their planner drove with cannot be merged with it
     del old["config"]["planner_settings"]
     with pytest.raises(SuiteError, match="planner_settings"):
