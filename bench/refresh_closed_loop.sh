@@ -17,7 +17,7 @@
 #   7. the generated docs (bench/make_docs.py).
 # WHAT=drogon: only DROGON's predictions changed (bench/refresh_drogon.sh calls it so):
 #   step 2 reruns only DROGON's rows of seeds 1 to 4 (--update), and step 3 is left out.
-# About 80 minutes on 2 idle cores (WHAT=drogon: about 70). SKIP="5 6" leaves out steps;
+# About 90 minutes on 2 idle cores (WHAT=drogon: about 80). SKIP="5 6" leaves out steps;
 # SEEDS="3 4" reruns only those seeds in step 2 (the others' files already made, e.g. by a
 # pick on the tuning seeds).
 set -euo pipefail
