@@ -42,6 +42,7 @@ class EgoSide:
         self._signal_cache: tuple[float, str, float] = (math.nan, "", SIGNAL_RANGE_M)
         self._corner_cache: tuple = (None, None)
         self._last_view: EgoView | None = None
+        self._ego_diag_m = math.hypot(self.config.ego_length_m, self.config.ego_width_m)
 
     # ------------------------------------------------------------------ body
     def ego_pose(self) -> tuple[float, float, float, float]:
@@ -82,11 +83,10 @@ class EgoSide:
         vid, ag, st = self.ego.vid, self.agents, self.ego.state
         others = {b if a == vid else a: "sumo" for a, b in frame.collisions if vid in (a, b)}
         if ag.ids:
-            diag = math.hypot(self.config.ego_length_m, self.config.ego_width_m)
             # = box_corners + boxes_overlap for the boxes near enough to touch (compiled)
             for k in fastgeom.overlapping(
                 self.ego_corners(), ag.xy_m, ag.yaw_rad, ag.length_m, ag.width_m,
-                st.xy_m, 0.5 * diag,
+                st.xy_m, 0.5 * self._ego_diag_m,
             ):  # fmt: skip
                 others.setdefault(ag.ids[k], "geometry")
         if not others:

@@ -318,6 +318,7 @@ class PredictionPlannerParams:
 
 
 BODY_MODELS = ("boxes", "discs")
+"""Body models of the prediction-aware planner's risk test (``PredictionPlannerParams.body``)."""
 
 #: How a planner drove before a setting of it was recorded in the results: a result that
 #: lacks one of these settings ran with this value, not with today's default (the other
@@ -326,7 +327,6 @@ BODY_MODELS = ("boxes", "discs")
 SETTINGS_BEFORE_RECORDED: dict[str, dict[str, object]] = {
     "prediction": {"touch_tiebreak_inside": False},
 }
-"""Body models of the prediction-aware planner's risk test (``PredictionPlannerParams.body``)."""
 
 
 def _disc_offsets(length: np.ndarray) -> np.ndarray:
@@ -725,11 +725,12 @@ class PredictionAwarePlanner(Planner):
        close in front of a waiting ego is no reason to move off; with
        ``touch_tiebreak_inside=False``, only before the junction), then the faster
        (a profile that cannot avoid a conflict should at least clear it sooner;
-       braking that only postpones it leaves the ego hesitating in the way). **Creeping:** after ``creep_after_s`` standing
-       with no profile that moves it on safely although nothing (leader, light,
-       stop line) holds it (a standoff: the others wait for the ego, the ego
-       for them), the ego creeps on at up to ``creep_accel_mps2`` as long
-       as the bodies would not touch within ``emergency_within_s``.
+       braking that only postpones it leaves the ego hesitating in the way).
+       **Creeping:** after ``creep_after_s`` standing with no profile that moves
+       it on safely although nothing (leader, light, stop line) holds it (a
+       standoff: the others wait for the ego, the ego for them), the ego creeps
+       on at up to ``creep_accel_mps2`` as long as the bodies would not touch
+       within ``emergency_within_s``.
     5. **Command.** The chosen target is approached at the jerk limits, except
        emergency braking and a cap below ``-4 m/s^2`` that falls faster than twice
        the jerk limit, which apply at once; comfortable braking eases off near
