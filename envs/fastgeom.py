@@ -334,40 +334,53 @@ def speed_profiles(
 
 
 @numba.njit(cache=True, inline="always")
-def _travel_dirs(fut, pos0, h0, turn_r, i, k, out):  # pragma: no cover - compiled
+def _travel_dirs(fut, pos0, h0, turn_r, rear, i, k, out):  # pragma: no cover - compiled
     """``out[t]``: the unit heading of agent i's body at step t of its sample k
-    (:func:`envs.planners._travel_dirs`): with ``turn_r[i]`` 0 its direction of travel
-    from step t-1 (its centre now for t = 0) to step t, its heading now ``h0[i]`` while
-    it barely moves; with a radius ``R > 0`` the heading so far (from ``h0[i]``) turned
-    towards that direction by at most ``|step| / R``, kept while it barely moves."""
+    (:func:`envs.planners._travel_dirs`): with ``turn_r[i]`` and ``rear[i]`` 0 its
+    direction of travel from step t-1 (its centre now for t = 0) to step t, its heading
+    now ``h0[i]`` while it barely moves; with a radius ``R > 0`` the heading so far (from
+    ``h0[i]``) turned towards that direction by at most ``|step| / R``, kept while it
+    barely moves; with a rear axle ``rear[i] = d > 0`` behind the centre the direction
+    turned towards is the one from the rear axle to step t's centre, and the rear axle
+    then lies ``d`` behind that centre along the heading."""
     px, py = pos0[i, 0], pos0[i, 1]
     hx, hy = h0[i, 0], h0[i, 1]
-    r = turn_r[i]
+    r, d = turn_r[i], rear[i]
+    follow = r > 0.0 or d > 0.0
+    rx, ry = px - d * hx, py - d * hy
     for t in range(fut.shape[2]):
         fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
         dx, dy = fx - px, fy - py
         nrm = math.sqrt(dx * dx + dy * dy)
         if nrm > 0.05:
             ux, uy = dx / max(nrm, 1e-9), dy / max(nrm, 1e-9)
-            if r > 0.0:
+            if d > 0.0:
+                cx, cy = fx - rx, fy - ry
+                cn = math.sqrt(cx * cx + cy * cy)
+                if cn > 1e-9:
+                    ux, uy = cx / cn, cy / cn
+            if follow:
                 ang = math.atan2(hx * uy - hy * ux, hx * ux + hy * uy)
-                lim = nrm / r
-                a = min(max(ang, -lim), lim)
-                ca, sa = math.cos(a), math.sin(a)
+                if r > 0.0:
+                    lim = nrm / r
+                    ang = min(max(ang, -lim), lim)
+                ca, sa = math.cos(ang), math.sin(ang)
                 hx, hy = ca * hx - sa * hy, sa * hx + ca * hy
                 out[t, 0], out[t, 1] = hx, hy
             else:
                 out[t, 0], out[t, 1] = ux, uy
-        elif r > 0.0:
+        elif follow:
             out[t, 0], out[t, 1] = hx, hy
         else:
             out[t, 0], out[t, 1] = h0[i, 0], h0[i, 1]
+        if d > 0.0:
+            rx, ry = fx - d * hx, fy - d * hy
         px, py = fx, fy
 
 
 @numba.njit(cache=True)
 def _disc_hits(
-    e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon, turn_r
+    e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon, turn_r, rear
 ):  # pragma: no cover
     c_n, t_n = e_xy.shape[0], e_xy.shape[1]
     n, k_n = fut.shape[0], fut.shape[1]
@@ -392,7 +405,7 @@ def _disc_hits(
         reach2 = reach * reach
         for k in range(k_n):
             # the agent's three discs along its direction of travel at every step
-            _travel_dirs(fut, pos0, h0, turn_r, i, k, a_dir)
+            _travel_dirs(fut, pos0, h0, turn_r, rear, i, k, a_dir)
             for t in range(t_n):
                 fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
                 for j in range(3):
@@ -434,6 +447,7 @@ def disc_hits(
     margin_m: np.ndarray,
     soon_steps: int,
     turn_radius_m: np.ndarray | float = 0.0,
+    rear_axle_m: np.ndarray | float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Compiled :func:`envs.planners.disc_hits` (same arguments and result).
 
@@ -455,6 +469,7 @@ def disc_hits(
         np.ascontiguousarray(np.broadcast_to(margin_m, np.shape(a_r_m)), f).reshape(-1),
         int(soon_steps),
         np.ascontiguousarray(np.broadcast_to(turn_radius_m, np.shape(a_r_m)), f).reshape(-1),
+        np.ascontiguousarray(np.broadcast_to(rear_axle_m, np.shape(a_r_m)), f).reshape(-1),
     )
 
 
@@ -498,7 +513,7 @@ def _box_gap2(ax, ay, aux, auy, ahl, ahw, bx, by, bux, buy, bhl, bhw):  # pragma
 
 @numba.njit(cache=True)
 def _box_hits(
-    e_xy, e_dir, e_hl, e_hw, fut, pos0, h0, a_hl, a_hw, margin, soon, turn_r
+    e_xy, e_dir, e_hl, e_hw, fut, pos0, h0, a_hl, a_hw, margin, soon, turn_r, rear
 ):  # pragma: no cover - compiled
     c_n, t_n = e_xy.shape[0], e_xy.shape[1]
     n, k_n = fut.shape[0], fut.shape[1]
@@ -513,7 +528,7 @@ def _box_hits(
         reach = margin[i] + e_diag + math.hypot(a_hl[i], a_hw[i]) + 1e-6
         reach2 = reach * reach
         for k in range(k_n):
-            _travel_dirs(fut, pos0, h0, turn_r, i, k, a_dir)  # the agent's heading at every step
+            _travel_dirs(fut, pos0, h0, turn_r, rear, i, k, a_dir)  # the agent's heading at every step
             for c in range(c_n):
                 for t in range(t_n):
                     fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
@@ -544,6 +559,7 @@ def box_hits(
     margin_m: np.ndarray,
     soon_steps: int,
     turn_radius_m: np.ndarray | float = 0.0,
+    rear_axle_m: np.ndarray | float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Compiled :func:`envs.planners.box_hits` (same arguments and result).
 
@@ -566,6 +582,7 @@ def box_hits(
         np.ascontiguousarray(np.broadcast_to(margin_m, np.shape(a_len_m)), f).reshape(-1),
         int(soon_steps),
         np.ascontiguousarray(np.broadcast_to(turn_radius_m, np.shape(a_len_m)), f).reshape(-1),
+        np.ascontiguousarray(np.broadcast_to(rear_axle_m, np.shape(a_len_m)), f).reshape(-1),
     )
 
 

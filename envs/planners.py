@@ -255,6 +255,16 @@ class PredictionPlannerParams:
             noise) then does not swing the box about its centre, its rear across the
             next lane. 0: each body faces each step's direction of travel. Pedestrians
             and cyclists are not bound.
+        agent_rear_axle_frac: a vehicle's body turns about a rear axle this fraction of
+            its length behind its centre, which rolls without slipping sideways
+            (:func:`_travel_dirs`): its heading turns towards its centre's next point
+            as seen from where the rear axle was, so a long vehicle's heading changes
+            only as fast as its path bends over its length, and a bus that starts a turn
+            does not swing its rear into the next lane (about 0.3 for a car, whose rear
+            axle is some 1.4 m behind the centre of its 4.5 m; 0.2-0.25 for a bus or a
+            truck). 0: no rear axle (the body turns towards each step's direction of
+            travel, bounded by ``agent_turn_radius_m``). Pedestrians and cyclists have
+            none.
         jerk_up_mps3, jerk_down_mps3: how fast the commanded acceleration may rise
             and fall between steps (and in the candidate profiles).
         max_lat_accel_mps2, max_yaw_rate_radps: curve speed: the ego slows so that
@@ -293,6 +303,7 @@ class PredictionPlannerParams:
     max_risk: float = 0.1
     ignore_behind_m: float = 2.0
     agent_turn_radius_m: float = 4.0
+    agent_rear_axle_frac: float = 0.0
     jerk_up_mps3: float = 3.5
     jerk_down_mps3: float = 3.5
     max_lat_accel_mps2: float = 3.0
@@ -314,6 +325,11 @@ class PredictionPlannerParams:
         if not self.agent_turn_radius_m >= 0.0:
             raise ValueError(
                 f"agent_turn_radius_m={self.agent_turn_radius_m}: expected >= 0 (0: unbounded)"
+            )
+        if not 0.0 <= self.agent_rear_axle_frac < 0.5:
+            raise ValueError(
+                f"agent_rear_axle_frac={self.agent_rear_axle_frac}: expected in [0, 0.5) (a"
+                " fraction of the vehicle's length behind its centre; 0: no rear axle)"
             )
 
 
@@ -391,6 +407,7 @@ def disc_hits(
     margin_m: np.ndarray | float,
     soon_steps: int,
     turn_radius_m: np.ndarray | float = 0.0,
+    rear_axle_m: np.ndarray | float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which candidate profiles conflict with which predicted samples (NumPy
     reference of :func:`envs.fastgeom.disc_hits`).
@@ -409,12 +426,14 @@ def disc_hits(
         soon_steps: steps counted as "soon".
         turn_radius_m: ``(n,)`` (or one) turning radius per agent, m, that bounds how
             fast its body turns along its future (:func:`_travel_dirs`; 0: unbounded).
+        rear_axle_m: ``(n,)`` (or one) distance per agent from its centre back to the
+            rear axle its body turns about (:func:`_travel_dirs`; 0: none), m.
 
     Returns:
         ``(C, n, K)`` bool conflicts at any step, and ``(C, n, K)`` bool conflicts
         whose first step is before ``soon_steps``.
     """
-    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m)  # (n, K, T, 2)
+    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m, rear_axle_m)  # (n, K, T, 2)
     a_off = _disc_offsets(a_len_m)  # (n, 3)
     a_disc = (
         fut[..., None, :] + a_off[:, None, None, :, None] * f_dir[..., None, :]
@@ -431,39 +450,60 @@ def disc_hits(
 
 
 def _travel_dirs(
-    fut: np.ndarray, pos0: np.ndarray, h0: np.ndarray, turn_radius_m: np.ndarray | float = 0.0
+    fut: np.ndarray,
+    pos0: np.ndarray,
+    h0: np.ndarray,
+    turn_radius_m: np.ndarray | float = 0.0,
+    rear_axle_m: np.ndarray | float = 0.0,
 ) -> np.ndarray:
     """``(n, K, T, 2)`` unit headings of the bodies of predicted futures.
 
-    With ``turn_radius_m`` 0 (per agent, or one for all) a body faces its direction of
-    travel from step to step, and its heading now ``h0`` while it barely moves. With a
-    radius ``R > 0`` the heading starts at ``h0`` and turns towards each step's direction
-    of travel by at most ``|step| / R`` (a vehicle's body cannot turn on a tighter circle
-    than its turning radius); while the agent barely moves it keeps its heading. A kink
-    in a predicted path (heatmap cells, a sample's noise) then no longer swings the box
-    about its centre, its rear across the next lane.
+    With ``turn_radius_m`` and ``rear_axle_m`` 0 (per agent, or one for all) a body
+    faces its direction of travel from step to step, and its heading now ``h0`` while it
+    barely moves. With a radius ``R > 0`` the heading starts at ``h0`` and turns towards
+    each step's direction of travel by at most ``|step| / R`` (a vehicle's body cannot
+    turn on a tighter circle than its turning radius); while the agent barely moves it
+    keeps its heading. A kink in a predicted path (heatmap cells, a sample's noise) then
+    no longer swings the box about its centre, its rear across the next lane.
+
+    With ``rear_axle_m = d > 0`` the body has a rear axle ``d`` behind its centre that
+    rolls without slipping sideways: the direction the heading turns towards is the one
+    from where the rear axle was to the centre's next point, and the rear axle then lies
+    ``d`` behind the centre along the new heading (the tractrix a trailer follows, as a
+    car's rear axle follows its front). A long vehicle's heading then changes only as
+    fast as its path bends over its length, and its rear follows its path instead of
+    swinging out of its lane at the start of a turn. ``R`` still bounds the turn.
     """
     n, k, t = fut.shape[:3]
-    step = np.diff(np.concatenate([np.repeat(pos0[:, None, None], k, 1), fut], axis=2), axis=2)
+    start = np.repeat(pos0[:, None, None], k, 1).astype(np.float64)  # (n, K, 1, 2)
+    step = np.diff(np.concatenate([start, fut], axis=2), axis=2)
     norm = np.linalg.norm(step, axis=-1, keepdims=True)
     moving = norm > 0.05
     raw = np.where(moving, step / np.maximum(norm, 1e-9), h0[:, None, None])
     r = np.broadcast_to(np.asarray(turn_radius_m, np.float64), (n,))
-    if not np.any(r > 0.0):
+    d = np.broadcast_to(np.asarray(rear_axle_m, np.float64), (n,))
+    if not np.any(r > 0.0) and not np.any(d > 0.0):
         return raw
     out = raw.copy()
     bound = r[:, None] > 0.0  # (n, 1)
+    trail = d[:, None] > 0.0  # (n, 1)
+    follow = bound | trail  # rows whose heading is carried from step to step
     h = np.broadcast_to(h0[:, None], (n, k, 2)).astype(np.float64)  # heading so far
+    rear = start[:, :, 0] - d[:, None, None] * h  # (n, K, 2) where the rear axle is
     for i in range(t):
         u = raw[:, :, i]
+        to_c = fut[:, :, i] - rear
+        to_n = np.linalg.norm(to_c, axis=-1, keepdims=True)
+        u = np.where(trail[..., None] & (to_n > 1e-9), to_c / np.maximum(to_n, 1e-9), u)
         ang = np.arctan2(h[..., 0] * u[..., 1] - h[..., 1] * u[..., 0], (h * u).sum(-1))
-        lim = norm[:, :, i, 0] / np.where(bound, r[:, None], 1.0)
+        lim = np.where(bound, norm[:, :, i, 0] / np.where(bound, r[:, None], 1.0), np.inf)
         a = np.clip(ang, -lim, lim)
         ca, sa = np.cos(a), np.sin(a)
         turned = np.stack([ca * h[..., 0] - sa * h[..., 1], sa * h[..., 0] + ca * h[..., 1]], -1)
         mv = moving[:, :, i, 0]
-        h = np.where((mv & bound)[..., None], turned, np.where(bound[..., None], h, u))
-        out[:, :, i] = np.where(bound[..., None], h, u)
+        h = np.where((mv & follow)[..., None], turned, np.where(follow[..., None], h, u))
+        rear = np.where(trail[..., None], fut[:, :, i] - d[:, None, None] * h, rear)
+        out[:, :, i] = np.where(follow[..., None], h, u)
     return out
 
 
@@ -480,6 +520,7 @@ def box_hits(
     margin_m: np.ndarray | float,
     soon_steps: int,
     turn_radius_m: np.ndarray | float = 0.0,
+    rear_axle_m: np.ndarray | float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which candidate profiles conflict with which predicted samples, the bodies as
     oriented boxes (NumPy reference of :func:`envs.fastgeom.box_hits`).
@@ -499,11 +540,13 @@ def box_hits(
         soon_steps: steps counted as "soon".
         turn_radius_m: ``(n,)`` (or one) turning radius per agent, m, that bounds how
             fast its body turns along its future (:func:`_travel_dirs`; 0: unbounded).
+        rear_axle_m: ``(n,)`` (or one) distance per agent from its centre back to the
+            rear axle its body turns about (:func:`_travel_dirs`; 0: none), m.
 
     Returns:
         as :func:`disc_hits`.
     """
-    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m)[None]  # (1, n, K, T, 2)
+    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m, rear_axle_m)[None]  # (1, n, K, T, 2)
     a_hl = 0.5 * np.asarray(a_len_m, np.float64)[None, :, None, None]
     a_hw = 0.5 * np.asarray(a_wid_m, np.float64)[None, :, None, None]
     ex, ey = e_xy[:, None, None, :, 0], e_xy[:, None, None, :, 1]  # (C, 1, 1, T)
@@ -706,7 +749,9 @@ class PredictionAwarePlanner(Planner):
        or three discs each (``body="discs"``). An agent's body faces its direction
        of travel, a vehicle's turning towards it by at most the distance travelled
        over ``agent_turn_radius_m`` per step (from its heading now), so a kink in a
-       predicted path does not swing its rear across the next lane. An agent
+       predicted path does not swing its rear across the next lane; with
+       ``agent_rear_axle_frac`` it turns about a rear axle that follows its path, so a
+       long vehicle's rear does not swing out as it starts a turn. An agent
        already nearer than the margin is scored with its gap now, less 0.1 m, as
        its margin. A profile's
        risk is ``1 - prod_agents (1 - sum_k w_k hit_k)``, the probability under the
@@ -863,13 +908,14 @@ class PredictionAwarePlanner(Planner):
         soon = int(round(p.emergency_within_s / DT_S))
         vulnerable = obs["agents"][sel, _A["vulnerable"]] > 0.5
         turn_r = np.where(vulnerable, 0.0, p.agent_turn_radius_m)  # (n,)
+        rear = np.where(vulnerable, 0.0, p.agent_rear_axle_frac * a_len)  # (n,)
         if p.body == "boxes":  # (C, n, K) each; = box_hits, compiled
             hit, hit_soon = fastgeom.box_hits(
-                e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, soon, turn_r
+                e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, soon, turn_r, rear
             )
         else:  # = disc_hits, compiled
             hit, hit_soon = fastgeom.disc_hits(
-                e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon, turn_r
+                e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon, turn_r, rear
             )
         for h, out in ((hit, risks), (hit_soon, soon_risks)):
             p_agent = np.clip(np.einsum("nk,cnk->cn", w, h.astype(np.float64)), 0.0, 1.0)

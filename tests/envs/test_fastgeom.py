@@ -243,7 +243,8 @@ def test_disc_hits_equal_reference_near_the_limit():
         h = rng.uniform(-math.pi, math.pi, n)
         h0 = np.stack([np.cos(h), np.sin(h)], -1).astype(np.float32).astype(np.float64)
         turn_r = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(2.0, 10.0, n))
-        args = (e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, 5, turn_r)
+        rear = np.where(rng.random(n) < 0.4, 0.0, rng.uniform(0.1, 0.45, n) * a_len)
+        args = (e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, 5, turn_r, rear)
         got, want = fastgeom.disc_hits(*args), disc_hits(*args)
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
@@ -275,7 +276,8 @@ def test_box_hits_and_gaps_equal_reference_near_the_limit():
         h = rng.uniform(-math.pi, math.pi, n)
         h0 = np.stack([np.cos(h), np.sin(h)], -1).astype(np.float32).astype(np.float64)
         turn_r = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(2.0, 10.0, n))
-        args = (e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, 5, turn_r)
+        rear = np.where(rng.random(n) < 0.4, 0.0, rng.uniform(0.1, 0.45, n) * a_len)
+        args = (e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, 5, turn_r, rear)
         got, want = fastgeom.box_hits(*args), box_hits(*args)
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
@@ -413,7 +415,7 @@ def test_turn_radius_bounds_how_fast_a_body_turns(impl):
         if impl == "reference":
             return _travel_dirs(fut, pos0, h0, r)
         out = np.empty((fut.shape[2], 2))
-        fastgeom._travel_dirs(fut, pos0, h0, np.array([float(r)]), 0, 0, out)
+        fastgeom._travel_dirs(fut, pos0, h0, np.array([float(r)]), np.zeros(1), 0, 0, out)
         return out[None, None]
 
     rad, step = 6.0, 0.45
@@ -454,6 +456,68 @@ def test_a_kinked_sample_beside_the_ego_no_longer_swings_into_it(impl):
     assert hits_fn(*args, 0.0)[0].all()
     assert not hits_fn(*args, 4.0)[0].any()
     np.testing.assert_array_equal(hits_fn(*args)[0], hits_fn(*args, 0.0)[0])  # default: unbounded
+
+
+def _dirs(impl, fut, pos0, h0, r, d):
+    from envs.planners import _travel_dirs
+
+    if impl == "reference":
+        return _travel_dirs(fut, pos0, h0, r, d)[0, 0]
+    out = np.empty((fut.shape[2], 2))
+    fastgeom._travel_dirs(fut, pos0, h0, np.array([float(r)]), np.array([float(d)]), 0, 0, out)
+    return out
+
+
+@pytest.mark.parametrize("impl", ["reference", "compiled"])
+def test_a_rear_axle_makes_the_body_trail_its_path(impl):
+    """With a rear axle d behind the centre the body follows a tractrix: on a straight
+    path it faces along it; on a circle of radius rho it settles at asin(d / rho) inside
+    the centre's tangent (the rear axle on the smaller circle), where without one it
+    faces the tangent; and its heading changes more slowly the longer the axle."""
+    pos0, h0 = np.zeros((1, 2)), np.array([[1.0, 0.0]])
+    line = np.stack([0.4 * np.arange(1, 31), np.zeros(30)], -1)[None, None]
+    np.testing.assert_allclose(_dirs(impl, line, pos0, h0, 0.0, 3.0), [[1.0, 0.0]] * 30, atol=1e-12)
+
+    rho, step = 15.0, 0.1
+    th = np.arange(1, 1501) * step / rho  # a left circle, heading +x at the origin
+    circle = np.stack([rho * np.sin(th), rho * (1.0 - np.cos(th))], -1)[None, None]
+    d = 3.0
+    yaw = np.unwrap(np.arctan2(*_dirs(impl, circle, pos0, h0, 0.0, d)[:, ::-1].T))
+    lag = th - yaw  # the tangent's heading minus the body's
+    assert lag[-1] == pytest.approx(math.asin(d / rho), abs=0.01)
+    free = _dirs(impl, circle, pos0, h0, 0.0, 0.0)
+    free_yaw = np.unwrap(np.arctan2(free[:, 1], free[:, 0]))
+    assert np.abs(th - free_yaw).max() < step / rho  # the chord's direction
+    short = np.unwrap(np.arctan2(*_dirs(impl, circle, pos0, h0, 0.0, 1.0)[:, ::-1].T))
+    assert np.all(short[:50] >= yaw[:50] - 1e-12) and short[20] > yaw[20] + 0.01
+
+
+@pytest.mark.parametrize("impl", ["reference", "compiled"])
+def test_a_bus_starting_a_turn_beside_the_ego_keeps_its_rear_in_its_lane(impl):
+    """The case of the closed loop: a 12 m bus in the next lane on the ego's left, beside
+    the standing ego, whose predicted path drifts left as it starts a left turn. Its box
+    turned towards each step's direction swings its rear corner into the margin of the
+    ego; turned about its rear axle, the rear stays in its lane."""
+    hits_fn = box_hits if impl == "reference" else fastgeom.box_hits
+    t = 25
+    e_xy = np.zeros((1, t, 2))  # the ego stands at the origin, heading +x
+    e_dir = np.broadcast_to([1.0, 0.0], (1, t, 2)).copy()
+    s = 0.15 * np.arange(1, t + 1)  # the bus moves off slowly, bending left from 1 m on
+    y = 3.2 + 0.5 * np.maximum(s - 1.0, 0.0) ** 2 / 4.0
+    fut = np.stack([4.0 + s, y], -1)[None, None]
+    pos0, h0 = np.array([[4.0, 3.2]]), np.array([[1.0, 0.0]])
+    args = (e_xy, e_dir, 4.5, 1.8, fut, pos0, h0, np.array([12.0]), np.array([2.55]), 0.5, 10)
+    assert hits_fn(*args, 4.0)[0].all()
+    assert not hits_fn(*args, 4.0, 0.25 * 12.0)[0].any()
+    np.testing.assert_array_equal(hits_fn(*args, 4.0)[0], hits_fn(*args, 4.0, 0.0)[0])
+
+
+def test_agent_rear_axle_frac_must_be_a_fraction_behind_the_centre():
+    from envs.planners import PredictionPlannerParams
+
+    for bad in (-0.1, 0.5, float("nan")):
+        with pytest.raises(ValueError, match="agent_rear_axle_frac"):
+            PredictionPlannerParams(agent_rear_axle_frac=bad)
 
 
 def test_agent_turn_radius_must_not_be_negative():
