@@ -870,31 +870,54 @@ PLANNER_PICKS = {
     ),
     "entry": ("`emergency_before_entry=False`", "`emergency_before_entry=True`"),
     "touch": ("`touch_tiebreak_inside=False`", "`touch_tiebreak_inside=True`"),
+    "rear": (
+        "`agent_rear_axle_frac=0` (no rear axle)",
+        "`agent_rear_axle_frac=0.25` (a rear axle a quarter of the length behind the centre)",
+    ),
 }
 """``closed_loop_<key>_pick`` (DROGON's predictions) and ``closed_loop_<key>_pick_cv``
 (Const-Vel's): ``drogon-sim compare`` of two settings of the prediction-aware planner on
 the tuning seeds (A's setting, B's setting)."""
 
 
-def _register_planner_pick(key: str, a: str, b: str) -> None:
-    name = f"closed_loop_{key}_pick"
+def _register_planner_pick(
+    key: str, a: str, b: str, name: str | None = None, seeds_note: str = ", not the suite's"
+) -> None:
+    name = name or f"closed_loop_{key}_pick"
+    where = "on the tuning seeds" if name.endswith("_pick") else "on other seeds"
 
     def render() -> str:
         out = []
         for file, who in ((f"{name}.json", "DROGON"), (f"{name}_cv.json", "Const-Vel")):
             arms = f"{who}'s predictions. A = the planner with {a}, B = with {b}"
-            out.append(f"**{who}**\n\n" + paired_table(file, arms, ", not the suite's"))
+            out.append(f"**{who}**\n\n" + paired_table(file, arms, seeds_note))
         return "\n\n".join(out)
 
     render.__doc__ = (
-        f"``drogon-sim compare`` of the planner's {key} setting on the tuning seeds, with "
-        "DROGON's predictions and with Const-Vel's."
+        f"``drogon-sim compare`` of the planner's {key} setting {where}, with DROGON's "
+        "predictions and with Const-Vel's."
     )
     renderer(name, f"{name}.json", f"{name}_cv.json")(render)
 
 
 for _key, (_a, _b) in PLANNER_PICKS.items():
     _register_planner_pick(_key, _a, _b)
+_register_planner_pick(
+    "rear",
+    *PLANNER_PICKS["rear"],
+    name="closed_loop_rear_held_out",
+    seeds_note=", none of which the setting was found or picked on",
+)
+
+
+@renderer("closed_loop_rear_paired", "closed_loop_rear_paired.json")
+def closed_loop_rear_paired() -> str:
+    """``drogon-sim compare``: DROGON against Const-Vel episode by episode over the suite's
+    five seeds, the planner with ``agent_rear_axle_frac=0.25``."""
+    return paired_table(
+        "closed_loop_rear_paired.json",
+        "A = Const-Vel, B = DROGON, the planner with `agent_rear_axle_frac=0.25`",
+    )
 
 
 @renderer("closed_loop_paired", "closed_loop_paired.json")

@@ -528,7 +528,8 @@ def _box_hits(
         reach = margin[i] + e_diag + math.hypot(a_hl[i], a_hw[i]) + 1e-6
         reach2 = reach * reach
         for k in range(k_n):
-            _travel_dirs(fut, pos0, h0, turn_r, rear, i, k, a_dir)  # the agent's heading at every step
+            # the agent's heading at every step
+            _travel_dirs(fut, pos0, h0, turn_r, rear, i, k, a_dir)
             for c in range(c_n):
                 for t in range(t_n):
                     fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
