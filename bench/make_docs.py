@@ -936,6 +936,16 @@ def closed_loop_paired_held_out() -> str:
     )
 
 
+@renderer("closed_loop_paired_fresh", "closed_loop_paired_fresh.json")
+def closed_loop_paired_fresh() -> str:
+    """``drogon-sim compare``: DROGON against Const-Vel on the suite seeds run after every
+    default was fixed, on which none was found or picked."""
+    return paired_table(
+        "closed_loop_paired_fresh.json",
+        seeds_note=", run after every default was fixed; none was found or picked on them",
+    )
+
+
 @renderer("closed_loop", "closed_loop_suite.json")
 def closed_loop() -> str:
     """Planners x predictors, both presets together."""

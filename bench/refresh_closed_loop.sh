@@ -7,7 +7,8 @@
 # WHAT=planner (the default): the planner changed, so every predictor's rows are run again:
 #   1. the 200-episode suite (seed 0, every planner and predictor) and DROGON with
 #      analytic frames;
-#   2. suite seeds 1 to 4, Const-Vel and DROGON, and both paired comparisons;
+#   2. suite seeds 1 to 6, Const-Vel and DROGON, and the three paired comparisons (five
+#      seeds, the seeds no setting was picked on, the two fresh seeds 5 and 6);
 #   3. the reference planners on three presets;
 #   4. where the time goes (both hold-back files) and the predictions inside the loop
 #      (also with lanes="through");
@@ -16,15 +17,15 @@
 #      const-vel);
 #   7. the generated docs (bench/make_docs.py).
 # WHAT=drogon: only DROGON's predictions changed (bench/refresh_drogon.sh calls it so):
-#   step 2 reruns only DROGON's rows of seeds 1 to 4 (--update), and step 3 is left out.
-# About 90 minutes on 2 idle cores (WHAT=drogon: about 80). SKIP="5 6" leaves out steps;
-# SEEDS="3 4" reruns only those seeds in step 2 (the others' files already made, e.g. by a
+#   step 2 reruns only DROGON's rows of seeds 1 to 6 (--update), and step 3 is left out.
+# About 2 hours on 2 idle cores (WHAT=drogon: about 100 minutes). SKIP="5 6" leaves out
+# steps; SEEDS="3 4" reruns only those seeds in step 2 (the others' files already made, e.g. by a
 # pick on the tuning seeds).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WHAT=${WHAT:-planner}
 SKIP=" ${SKIP:-} "
-SEEDS=${SEEDS:-1 2 3 4}
+SEEDS=${SEEDS:-1 2 3 4 5 6}
 PY=.venv/bin/python
 DS=.venv/bin/drogon-sim
 R=bench/results
@@ -58,6 +59,8 @@ if ! skip 2; then
     --plot docs/img/closed_loop_paired.png --json "$R/closed_loop_paired.json"
   $DS compare "$R/closed_loop_suite.json" "$R/closed_loop_suite_seed3.json" "$R/closed_loop_suite_seed4.json" \
     --a prediction:const-vel --b prediction:drogon --json "$R/closed_loop_paired_held_out.json"
+  $DS compare "$R/closed_loop_suite_seed5.json" "$R/closed_loop_suite_seed6.json" \
+    --a prediction:const-vel --b prediction:drogon --json "$R/closed_loop_paired_fresh.json"
 fi
 if [ "$WHAT" = planner ] && ! skip 3; then
   step 3 "reference planners (three presets)"
