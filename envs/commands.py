@@ -494,6 +494,7 @@ def explain(
 )
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the resampling.")
 @click.option("--by-scenario", is_flag=True, help="Also compare per scenario.")
+@click.option("--by-seed", is_flag=True, help="Also compare per suite seed.")
 @click.option(
     "--plot",
     "plot_path",
@@ -508,7 +509,9 @@ def explain(
     type=click.Path(dir_okay=False),
     help="Write the comparison here.",
 )
-def compare(results, arm_a, arm_b, metrics, resamples, seed, by_scenario, plot_path, json_path):
+def compare(
+    results, arm_a, arm_b, metrics, resamples, seed, by_scenario, by_seed, plot_path, json_path
+):
     """Compare two planner/predictor arms of closed-loop suite RESULTS episode by episode.
 
     Episodes pair by scenario, episode seed and number, so suites of several seeds pool
@@ -524,7 +527,7 @@ def compare(results, arm_a, arm_b, metrics, resamples, seed, by_scenario, plot_p
         a, b = Arm.parse(arm_a), Arm.parse(arm_b)
         names = _names(metrics, "metrics") if metrics is not None else None
         out = run_compare(a, b, results, metrics=names, resamples=resamples, seed=seed,
-                          by_scenario=by_scenario)  # fmt: skip
+                          by_scenario=by_scenario, by_seed=by_seed)  # fmt: skip
     except CompareError as exc:
         raise click.UsageError(str(exc)) from None
     click.echo(f"A = {out['a']}, B = {out['b']}: {out['pairs']} paired episodes "
@@ -534,6 +537,8 @@ def compare(results, arm_a, arm_b, metrics, resamples, seed, by_scenario, plot_p
     click.echo(markdown(out))
     for s, m in out.get("by_scenario", {}).items():
         click.echo(f"\n{s}\n{markdown(out, m)}")
+    for s, m in out.get("by_seed", {}).items():
+        click.echo(f"\nsuite seed {s}\n{markdown(out, m)}")
     if plot_path:
         click.echo(f"plot: {plot_compare(out, plot_path)}")
     if json_path:

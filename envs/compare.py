@@ -149,12 +149,17 @@ def load_result(path: str | Path) -> dict:
     return data
 
 
-def _arm_rows(arm: Arm, default_files: Sequence[str], cache: dict[str, dict]) -> tuple[dict, dict]:
-    """``(key -> row, settings)`` of an arm; every file must agree on :data:`MUST_MATCH`."""
+def _arm_rows(
+    arm: Arm, default_files: Sequence[str], cache: dict[str, dict]
+) -> tuple[dict, dict, dict]:
+    """``(key -> row, settings, key -> suite seed)`` of an arm (the seed of the file the
+    row came from, None where its config has none); every file must agree on
+    :data:`MUST_MATCH`."""
     files = arm.files or tuple(default_files)
     if not files:
         raise CompareError(f"arm {arm.label}: no result files (pass FILE... or ARM@FILE)")
     rows: dict[tuple, dict] = {}
+    seed_of: dict[tuple, int | None] = {}
     settings: dict | None = None
     found: set[tuple[str, str]] = set()
     for f in files:
@@ -184,10 +189,11 @@ def _arm_rows(arm: Arm, default_files: Sequence[str], cache: dict[str, dict]) ->
                     f"twice (in {f} and an earlier file); pass each suite result once"
                 )
             rows[key] = r
+            seed_of[key] = data["config"].get("seed")
     if not rows:
         known = ", ".join(f"{p}:{q}" for p, q in sorted(found)) or "none"
         raise CompareError(f"arm {arm.label}: no rows in {list(files)}; the pairs there: {known}")
-    return rows, settings or {}
+    return rows, settings or {}, seed_of
 
 
 def _binary(values: np.ndarray) -> bool:
@@ -270,6 +276,7 @@ def compare(
     resamples: int = 10_000,
     seed: int = 0,
     by_scenario: bool = False,
+    by_seed: bool = False,
 ) -> dict:
     """Compare arm ``b`` against arm ``a`` on their common episodes (module docstring).
 
@@ -279,7 +286,8 @@ def compare(
     Returns:
         ``{"a", "b", "pairs", "only_in_a", "only_in_b", "scenarios", "suite_seeds",
         "settings", "resamples", "seed", "metrics": {name: stats}}`` and, with
-        ``by_scenario``, ``"by_scenario": {scenario: {name: stats}}``. ``stats``:
+        ``by_scenario``, ``"by_scenario": {scenario: {name: stats}}``; with ``by_seed``,
+        ``"by_seed": {suite seed (a string): {name: stats}}``. ``stats``:
         ``pairs``, ``a``, ``b``, ``diff`` (B - A), ``ci`` ([low, high]), ``p``, ``test``
         and, for 0/1 metrics, ``only_a`` / ``only_b`` (discordant pairs).
 
@@ -292,8 +300,8 @@ def compare(
     if metrics is not None and not metrics:
         raise CompareError("no metric to compare")
     cache: dict[str, dict] = {}
-    rows_a, set_a = _arm_rows(a, files, cache)
-    rows_b, set_b = _arm_rows(b, files, cache)
+    rows_a, set_a, seed_of = _arm_rows(a, files, cache)
+    rows_b, set_b, _ = _arm_rows(b, files, cache)
     bad = [k for k in MUST_MATCH if set_a.get(k) != set_b.get(k)]
     if bad:
         raise CompareError(
@@ -350,6 +358,9 @@ def compare(
         result["by_scenario"] = {
             s: _stats([k for k in keys if k[0] == s]) for s in result["scenarios"]
         }
+    if by_seed:  # pairs share their episode seed, so their suite seed: A's file's
+        seeds = sorted({seed_of[k] for k in keys if seed_of[k] is not None})
+        result["by_seed"] = {str(s): _stats([k for k in keys if seed_of[k] == s]) for s in seeds}
     return result
 
 

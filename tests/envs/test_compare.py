@@ -84,7 +84,9 @@ def test_pairs_by_episode_across_suite_seeds(tmp_path):
                 rows.append(_row("p", "a", sc, ep, seed, arrived=ep % 2, t=20.0))
                 rows.append(_row("p", "b", sc, ep, seed, arrived=1, t=18.0))
         files.append(_suite(tmp_path / f"s{s}.json", rows, suite_seed=s))
-    out = compare(Arm.parse("p:a"), Arm.parse("p:b"), files, resamples=500, by_scenario=True)
+    out = compare(
+        Arm.parse("p:a"), Arm.parse("p:b"), files, resamples=500, by_scenario=True, by_seed=True
+    )
     assert out["pairs"] == 80 and out["suite_seeds"] == [0, 1]
     rc = out["metrics"]["route_completion"]
     assert rc["a"] == pytest.approx(0.5) and rc["b"] == 1.0
@@ -97,6 +99,10 @@ def test_pairs_by_episode_across_suite_seeds(tmp_path):
     assert out["metrics"]["collision"]["p"] == 1.0
     assert set(out["by_scenario"]) == {"x", "y"}
     assert out["by_scenario"]["x"]["route_completion"]["pairs"] == 40
+    assert set(out["by_seed"]) == {"0", "1"}
+    for by in out["by_seed"].values():
+        assert by["route_completion"]["pairs"] == 40
+        assert (by["route_completion"]["only_a"], by["route_completion"]["only_b"]) == (0, 20)
     table = markdown(out)
     assert "McNemar (0 A only, 40 B only)" in table and "B better" in table
     assert "| 50.0% | 100.0% | +50.0 pp |" in table  # rates in % and points
