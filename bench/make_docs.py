@@ -881,10 +881,14 @@ the tuning seeds (A's setting, B's setting)."""
 
 
 def _register_planner_pick(
-    key: str, a: str, b: str, name: str | None = None, seeds_note: str = ", not the suite's"
+    key: str,
+    a: str,
+    b: str,
+    name: str | None = None,
+    seeds_note: str = ", not the suite's",
+    where: str = "on the tuning seeds",
 ) -> None:
     name = name or f"closed_loop_{key}_pick"
-    where = "on the tuning seeds" if name.endswith("_pick") else "on other seeds"
 
     def render() -> str:
         out = []
@@ -907,6 +911,7 @@ _register_planner_pick(
     *PLANNER_PICKS["rear"],
     name="closed_loop_rear_held_out",
     seeds_note=", none of which the setting was found or picked on",
+    where="on the suite's seeds",
 )
 
 
