@@ -23,7 +23,10 @@ millisecond on it:
 * :func:`curve_speed` = the allowed speed of
   :func:`envs.planners.curve_speed_accel_reference`;
 * :func:`agent_futures` = the selection, futures and gaps of
-  :func:`envs.planners.agent_futures_reference`;
+  :func:`envs.planners.agent_futures_reference`, and :func:`near_rows` its pre-filter
+  of the agents whose futures come near the ego's candidates;
+* :func:`const_vel` = the futures of :class:`drogon.predictor.ConstVelPredictor` (the
+  env's Const-Vel predictions at every replan);
 * :func:`project_near` = :meth:`envs.road.LanePath.project_near_reference` (the
   ego's arc length on its paths every step);
 * :func:`max_outside_m` = :meth:`envs.road.DrivableArea.distance_outside_m` of the
@@ -1038,6 +1041,118 @@ def agent_futures(
         float(dt_s),
         float(ego_length_m),
         float(ego_disc_radius_m),
+    )
+
+
+@numba.njit(cache=True)
+def _near_rows(e_xy, fut, reach):  # pragma: no cover - compiled
+    lo_x = lo_y = math.inf
+    hi_x = hi_y = -math.inf
+    nan = False
+    for c in range(e_xy.shape[0]):
+        for t in range(e_xy.shape[1]):
+            x, y = e_xy[c, t, 0], e_xy[c, t, 1]
+            nan = nan or x != x or y != y
+            lo_x, hi_x = min(lo_x, x), max(hi_x, x)
+            lo_y, hi_y = min(lo_y, y), max(hi_y, y)
+    out = np.empty(fut.shape[0], np.int64)
+    m = 0
+    if nan or e_xy.size == 0:
+        return out[:0]
+    for i in range(fut.shape[0]):
+        f_lo_x = f_lo_y = math.inf
+        f_hi_x = f_hi_y = -math.inf
+        bad = fut.shape[1] * fut.shape[2] == 0
+        for k in range(fut.shape[1]):
+            for t in range(fut.shape[2]):
+                x, y = fut[i, k, t, 0], fut[i, k, t, 1]
+                bad = bad or x != x or y != y
+                f_lo_x, f_hi_x = min(f_lo_x, x), max(f_hi_x, x)
+                f_lo_y, f_hi_y = min(f_lo_y, y), max(f_hi_y, y)
+        r = reach[i]
+        if (
+            not bad
+            and f_lo_x <= hi_x + r
+            and f_hi_x >= lo_x - r
+            and f_lo_y <= hi_y + r
+            and f_hi_y >= lo_y - r
+        ):
+            out[m] = i
+            m += 1
+    return out[:m]
+
+
+def near_rows(e_xy: np.ndarray, fut: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """Rows of the agents whose futures' bounding box comes within ``reach`` of the
+    bounding box of the ego's candidate centres (the prediction-aware planner's
+    pre-filter: the agents whose predicted swept box comes near the ego's).
+
+    Args:
+        e_xy: ``(C, T, 2)`` the ego's candidate centres; fut: ``(n, K, T', 2)`` the
+            agents' futures; reach: ``(n,)`` how near (m) each agent may come.
+
+    Returns:
+        The rows ``i`` (ascending) with ``min fut[i] <= max e_xy + reach[i]`` and
+        ``max fut[i] >= min e_xy - reach[i]`` in x and y; a NaN (or nothing to bound)
+        on either side leaves the agent out, as NumPy's comparisons with NaN do.
+    """
+    return _near_rows(
+        np.ascontiguousarray(e_xy, np.float64),
+        np.ascontiguousarray(fut, np.float64),
+        np.ascontiguousarray(reach, np.float64),
+    )
+
+
+@numba.njit(cache=True)
+def _const_vel(past, valid, delta, dt, k):  # pragma: no cover - compiled
+    n, tau = valid.shape
+    out = np.zeros((n, k, delta, 2), np.float32)
+    for i in range(n):
+        last = -1
+        for j in range(tau):
+            if valid[i, j]:
+                last = j
+        if not valid[i, tau - 1]:
+            continue  # not present now: zeros (as ConstVelPredictor leaves them)
+        prev = -1
+        for j in range(last):
+            if valid[i, j]:
+                prev = j
+        lx, ly = np.float64(past[i, last, 0]), np.float64(past[i, last, 1])
+        vx = vy = 0.0
+        if prev >= 0:
+            gap = max(last - prev, 1) * dt
+            vx = (lx - np.float64(past[i, prev, 0])) / gap
+            vy = (ly - np.float64(past[i, prev, 1])) / gap
+        for t in range(delta):
+            tm = np.float64(tau - 1 - last + t + 1) * dt
+            x, y = np.float32(lx + vx * tm), np.float32(ly + vy * tm)
+            for c in range(k):
+                out[i, c, t, 0], out[i, c, t, 1] = x, y
+    return out
+
+
+def const_vel(
+    past_xy_m: np.ndarray, past_valid: np.ndarray, delta: int, dt_s: float, k: int
+) -> np.ndarray:
+    """:class:`drogon.predictor.ConstVelPredictor`'s K identical futures of each agent
+    (its ``trajectories_m``, to the bit): the velocity from the last two valid past
+    positions (divided by their frame gap; zero with one), carried on from the last
+    valid one; zeros for an agent not valid in the newest frame.
+
+    Args:
+        past_xy_m: ``(N, tau, 2)`` float32 past centres (oldest first); past_valid:
+            ``(N, tau)`` bool; delta: steps to predict; dt_s: frame step; k: samples.
+
+    Returns:
+        ``(N, k, delta, 2)`` float32.
+    """
+    return _const_vel(
+        np.ascontiguousarray(past_xy_m, np.float32),
+        np.ascontiguousarray(past_valid, np.bool_),
+        int(delta),
+        float(dt_s),
+        int(k),
     )
 
 

@@ -99,7 +99,11 @@ def local_from_world(x_m: float, y_m: float, yaw_rad: float) -> np.ndarray:
 def apply(t: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """Apply a 3x3 transform to ``(..., 2)`` points."""
     xy = np.asarray(xy, dtype=np.float64)
-    return xy @ t[:2, :2].T + t[:2, 2]
+    out = xy @ t[:2, :2].T
+    if out.size >= 64:  # the translation as one complex add per point: the same sums,
+        out.view(np.complex128)[...] += complex(t[0, 2], t[1, 2])  # without a broadcast
+        return out
+    return out + t[:2, 2]
 
 
 def rotate(t: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -689,6 +689,15 @@ def agent_futures_reference(
     return sel, fut, w, pos0, h0, a_len, a_wid, a_r, gap_now
 
 
+def near_rows_reference(e_xy: np.ndarray, fut: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """NumPy reference of :func:`envs.fastgeom.near_rows` (the agents whose futures'
+    bounding box comes within ``reach`` of the ego's candidates'; the tests compare them)."""
+    lo, hi = e_xy.reshape(-1, 2).min(0), e_xy.reshape(-1, 2).max(0)
+    f_lo, f_hi = fut.min(axis=(1, 2)), fut.max(axis=(1, 2))  # (n, 2)
+    r = reach[:, None]
+    return np.flatnonzero(np.all((f_lo <= hi + r) & (f_hi >= lo - r), axis=1))
+
+
 @dataclass(frozen=True)
 class AgentRisks:
     """Who makes the comfortable candidates of a decision risky: for each scored agent
@@ -889,12 +898,11 @@ class PredictionAwarePlanner(Planner):
         e_xy, e_dir = fastgeom.ego_poses(obs["path"], st, 0.5)
         sel, fut, w, pos0, h0, a_len, a_wid, a_r, gap_now = self._agent_futures(obs, t_n)
         if sel.size:  # agents whose predicted swept box comes near the ego's candidates
-            lo, hi = e_xy.reshape(-1, 2).min(0), e_xy.reshape(-1, 2).max(0)
-            f_lo, f_hi = fut.min(axis=(1, 2)), fut.max(axis=(1, 2))  # (n, 2)
-            reach = (0.5 * (e_len + a_len) + 0.5 * e_wid + a_r + p.safety_margin_m)[:, None]
-            near = np.flatnonzero(np.all((f_lo <= hi + reach) & (f_hi >= lo - reach), axis=1))
-            sel, fut, w, pos0, h0 = sel[near], fut[near], w[near], pos0[near], h0[near]
-            a_len, a_wid, a_r, gap_now = a_len[near], a_wid[near], a_r[near], gap_now[near]
+            reach = 0.5 * (e_len + a_len) + 0.5 * e_wid + a_r + p.safety_margin_m
+            near = fastgeom.near_rows(e_xy, fut, reach)  # = near_rows_reference, compiled
+            if near.size < sel.size:
+                sel, fut, w, pos0, h0 = sel[near], fut[near], w[near], pos0[near], h0[near]
+                a_len, a_wid, a_r, gap_now = a_len[near], a_wid[near], a_r[near], gap_now[near]
         if sel.size == 0:
             if not contact and not emergency:
                 self.last_agent_risks = AgentRisks(sel, accs, np.zeros((len(accs), 0)))

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cache
 
 import numpy as np
 
@@ -82,13 +81,6 @@ def pad_intention(p: np.ndarray) -> np.ndarray:
     return np.where(s > 0, out / np.maximum(s, 1e-12), 1.0 / NUM_ZONES).astype(np.float32)
 
 
-@cache
-def _const_vel_impl(horizon_steps: int):
-    from drogon.predictor import ConstVelPredictor
-
-    return ConstVelPredictor(delta=horizon_steps, dt_s=DT_S, num_goals=NUM_ZONES)
-
-
 def const_vel_prediction(
     env, agent_ids, num_samples: int, horizon_steps: int, history_frames: int = 5
 ) -> WorldPrediction:
@@ -96,30 +88,21 @@ def const_vel_prediction(
     (the last ``history_frames`` frames; world frame: the scene's local frame is the
     world itself). :class:`envs.predictors.ConstVelEnvPredictor` is this function;
     the DROGON adapter hands agents that leave its grid to it."""
-    from sim.sample import SceneSample
+    from envs import fastgeom
 
     ids = tuple(agent_ids)
     if not ids:
         return WorldPrediction.empty(ids, num_samples, horizon_steps, env.sim.time_s)
     tau = min(history_frames, env.history.max_frames)
     xy, _, valid = env.history.tracks(list(ids), tau)
-    n = len(ids)
-    z = np.zeros(0, np.float32)
-    scene = SceneSample(
-        bev=z,
-        static_map=z,
-        nondrivable=z,
-        past_xy_m=xy.astype(np.float32),
-        past_valid=valid,
-        future_xy_m=np.zeros((n, 0, 2), np.float32),
-        future_valid=np.zeros((n, 0), bool),
-        zone=np.zeros(n, np.int64),
-        dest_zone=np.full(n, -1, np.int64),
-        agent_class=np.zeros(n, np.int64),
-        world_from_local=np.eye(3),
-        meta={},
-    )
-    p = _const_vel_impl(int(horizon_steps)).predict(scene, k=num_samples)
+    n, k = len(ids), num_samples
+    # = ConstVelPredictor(horizon_steps).predict(a scene of these tracks), compiled
+    traj = fastgeom.const_vel(xy.astype(np.float32), valid, horizon_steps, DT_S, k)
     return WorldPrediction(
-        ids, p.trajectories_m, p.weights, pad_intention(p.intention), p.valid, env.sim.time_s
+        ids,
+        traj,
+        np.full((n, k), 1.0 / k, np.float32),
+        np.full((n, NUM_ZONES), 1.0 / NUM_ZONES, np.float32),
+        valid[:, -1].copy(),
+        env.sim.time_s,
     )

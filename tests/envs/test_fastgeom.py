@@ -525,3 +525,46 @@ def test_agent_turn_radius_must_not_be_negative():
 
     with pytest.raises(ValueError, match="agent_turn_radius_m"):
         PredictionPlannerParams(agent_turn_radius_m=-1.0)
+
+
+def test_near_rows_equal_reference():
+    from envs.planners import near_rows_reference
+
+    rng = np.random.default_rng(5)
+    kept = 0
+    for trial in range(300):
+        c, t, n, k = rng.integers(1, 9), rng.integers(1, 30), rng.integers(0, 12), rng.integers(1, 7)
+        e_xy = np.cumsum(rng.normal(0, 1, (c, t, 2)), axis=1)
+        fut = rng.uniform(-30, 30, (n, 1, 1, 2)) + np.cumsum(rng.normal(0, 1, (n, k, t, 2)), axis=2)
+        reach = rng.uniform(0.0, 8.0, n)
+        if trial % 10 == 0 and n:  # a NaN leaves that agent out, as NumPy's comparisons do
+            fut[rng.integers(n), 0, 0, rng.integers(2)] = np.nan
+        got, want = fastgeom.near_rows(e_xy, fut, reach), near_rows_reference(e_xy, fut, reach)
+        assert got.dtype == want.dtype, trial
+        np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}")
+        kept += len(got)
+    assert 0 < kept
+    e_nan = np.full((2, 3, 2), np.nan)  # NaN in the ego's centres: nothing is near
+    assert fastgeom.near_rows(e_nan, np.zeros((2, 1, 3, 2)), np.ones(2)).size == 0
+
+
+def test_const_vel_equals_const_vel_predictor():
+    from drogon.predictor import ConstVelPredictor
+    from sim.sample import SceneSample
+
+    rng = np.random.default_rng(9)
+    for trial in range(100):
+        n, tau, delta, k = rng.integers(0, 12), rng.integers(1, 8), rng.integers(1, 45), rng.integers(1, 21)
+        xy = rng.uniform(-80, 80, (n, tau, 2)).astype(np.float32)
+        valid = rng.random((n, tau)) < 0.7
+        z = np.zeros(0, np.float32)
+        scene = SceneSample(
+            bev=z, static_map=z, nondrivable=z, past_xy_m=xy, past_valid=valid,
+            future_xy_m=np.zeros((n, 0, 2), np.float32), future_valid=np.zeros((n, 0), bool),
+            zone=np.zeros(n, np.int64), dest_zone=np.zeros(n, np.int64),
+            agent_class=np.zeros(n, np.int64), world_from_local=np.eye(3), meta={},
+        )  # fmt: skip
+        want = ConstVelPredictor(delta=int(delta)).predict(scene, k=int(k)).trajectories_m
+        got = fastgeom.const_vel(xy, valid, delta, 0.1, k)
+        assert got.dtype == want.dtype and got.shape == want.shape, trial
+        np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}")

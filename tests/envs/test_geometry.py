@@ -89,3 +89,15 @@ def test_box_distance_known_cases():
     assert box_distance2(0, 0, 1, 0, 2.5, 0.9, 0, 0, 0, 1, 2.5, 0.9) == -1.0
     # corner to corner on the diagonal: (1, 1) m apart
     assert math.isclose(box_distance2(0, 0, 1, 0, 1, 1, 3, 3, 1, 0, 1, 1), 2.0)
+
+
+def test_apply_equals_the_affine_formula_to_the_bit():
+    rng = np.random.default_rng(3)
+    for trial in range(200):
+        t = local_from_world(*rng.uniform(-300, 300, 2), rng.uniform(-4, 4))
+        shape = [(2,), (0, 2), (1, 2), (16, 2), (40, 2), (5, 6, 40, 2), (4, 6, 1, 2)][trial % 7]
+        xy = rng.uniform(-200, 200, shape).astype(np.float32 if trial % 2 else np.float64)
+        want = np.asarray(xy, np.float64) @ t[:2, :2].T + t[:2, 2]
+        got = apply(t, xy)
+        assert got.dtype == want.dtype and got.shape == want.shape
+        np.testing.assert_array_equal(got, want)
