@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from operator import itemgetter
 
 import numpy as np
 
@@ -73,15 +74,20 @@ class AgentBook:
             cls = np.array([self.static[v].agent_class for v in ids], np.int64)
             for a in (size, cls):
                 a.setflags(write=False)  # shared by the frames of these ids
-            whole = len(idx) == len(ids_all)
+            # the road ids of these rows in one call (None: all rows)
+            roads = None if len(idx) == len(ids_all) else itemgetter(*idx) if idx else None
             self._rows_key = key
-            self._rows_val = (np.array(idx, np.int64), ids, size, cls, whole)
+            self._rows_val = (np.array(idx, np.int64), ids, size, cls, roads, len(idx))
         return self._rows_val
 
     def frame(self, f: FrameState, exclude: str) -> AgentFrame:
         """The agents of ``f`` except ``exclude`` (the ego)."""
-        idx, ids, size, cls, whole = self._rows(f.ids, exclude)
-        n = len(ids)
+        idx, ids, size, cls, roads, n = self._rows(f.ids, exclude)
+        if roads is None:
+            road_ids = f.road_ids if n else ()
+        else:
+            road_ids = roads(f.road_ids)
+            road_ids = road_ids if n > 1 else (road_ids,)
         return AgentFrame(
             time_s=f.time_s,
             ids=ids,
@@ -92,7 +98,7 @@ class AgentBook:
             width_m=size[:, 1],
             height_m=size[:, 2],
             agent_class=cls,
-            road_ids=f.road_ids if whole else tuple(f.road_ids[i] for i in idx),
+            road_ids=road_ids,
         )
 
 
