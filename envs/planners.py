@@ -928,7 +928,7 @@ class PredictionAwarePlanner(Planner):
         for h, out in ((hit, risks), (hit_soon, soon_risks)):
             p_agent = np.clip(np.einsum("nk,cnk->cn", w, h.astype(np.float64)), 0.0, 1.0)
             risk = 1.0 - np.prod(1.0 - p_agent, axis=1)  # (C,)
-            out.update({float(a): float(r) for a, r in zip(accs, risk, strict=True)})
+            out.update(zip(accs.tolist(), risk.tolist(), strict=True))
             if h is hit and not contact and not emergency:
                 self.last_agent_risks = AgentRisks(sel, accs, p_agent)
         if not contact:
