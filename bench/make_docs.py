@@ -1057,10 +1057,12 @@ def bench_env_time() -> str:
         per = 100.0 / r["sim_s_per_wall_s"]  # wall ms per 0.1 s simulated (one SUMO step)
         goal = ENV_CASE_GOALS.get(key)
         budget = f"{100.0 / (goal * hw):.2f} ({goal:g}x)" if goal else "-"
+        rounds = " / ".join(num(x["sim_s_per_wall_s"]) for x in r.get("runs", ()))
         rows.append(
             [
                 label,
                 num(r["sim_s_per_wall_s"]),
+                rounds or "-",
                 f"{per:.2f}",
                 f"{r['sumo_share'] * per:.2f} ({100 * r['sumo_share']:.0f} %)",
                 f"{(1 - r['sumo_share']) * per:.2f}",
@@ -1070,14 +1072,16 @@ def bench_env_time() -> str:
     header = [
         "case",
         "sim s/s",
+        "each round (sim s/s)",
         "wall ms per 0.1 s simulated",
         "inside SUMO's step (ms)",
         "the rest (ms)",
         "the goal's budget (ms)",
     ]
-    return md_table(header, rows, "lrrrrr") + (
-        f"\n\nThe same run as the env rows above (highway-env {num(hw)} sim s/s); medians over "
-        "rounds, resets included. \"Inside SUMO's step\": the wall time of SUMO's "
+    hw_rounds = " / ".join(num(x["sim_s_per_wall_s"]) for x in env["highway"].get("runs", ()))
+    return md_table(header, rows, "lrrrrrr") + (
+        f"\n\nThe same run as the env rows above (highway-env {num(hw)} sim s/s; each round "
+        f"{hw_rounds}); medians over rounds, resets included. \"Inside SUMO's step\": the wall time of SUMO's "
         "`simulationStep` calls (`sim.runner.SumoSimulation.sumo_wall_s`; on traci the round "
         "trip to the SUMO process); the rest is the env, the planner and the runner's own "
         "Python. The goal's budget: the whole wall time per 0.1 s that the case's goal allows."
@@ -1097,6 +1101,36 @@ def sumo_step_split() -> str:
     return md_table(["SUMO's step", "steps", "median (ms)", "mean (ms)"], rows, "lrrr") + (
         f"\n\n{su['scenario']}, {su['episodes']} episodes (seed {su['seed']}), blocks of "
         f"{su['block']} steps of each kind in turn, the first of each block left out."
+    )
+
+
+@renderer("env_ab", "env_ab.json")
+def env_ab() -> str:
+    """``bench/env_ab.py``: the env step cost of a base revision and the tree, interleaved."""
+    d = load("env_ab.json")
+    rows = [
+        [
+            r["planner"],
+            f"{r['base_ms_per_step']:.3f}",
+            f"{r['tree_ms_per_step']:.3f}",
+            f"{r['speedup']:.2f}x",
+            f"{min(r['base_runs_ms']):.3f}-{max(r['base_runs_ms']):.3f}",
+            f"{min(r['tree_runs_ms']):.3f}-{max(r['tree_runs_ms']):.3f}",
+        ]
+        for r in d["rows"]
+    ]
+    header = [
+        "planner (+ Const-Vel at 2 Hz)",
+        f"base `{d['base'][:7]}` (ms/step)",
+        f"`{d['tree']}` (ms/step)",
+        "speed-up",
+        "base, range",
+        "tree, range",
+    ]
+    return md_table(header, rows, "lrrrrr") + (
+        f"\n\n{d['scenario']}, {d['steps']:,} env steps (10 Hz decisions) per run from a fixed "
+        f"seed, resets included; CPU milliseconds per step, medians over {d['rounds']} rounds "
+        "of the two trees in turn, each run in a fresh process."
     )
 
 
