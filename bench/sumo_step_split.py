@@ -96,7 +96,9 @@ def main(argv: list[str] | None = None) -> int:
         },
     }
     for k, r in out["sumo_step_ms"].items():
-        print(f"SUMO's step after a {k}: median {r['median']:.3f} ms, mean {r['mean']:.3f} ms ({r['steps']} steps)")
+        print(
+            f"SUMO's step after a {k}: median {r['median']:.3f} ms, mean {r['mean']:.3f} ms ({r['steps']} steps)"
+        )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=1))
