@@ -50,6 +50,19 @@ class AgentFrame:
         return self.speed_mps[:, None] * np.stack([np.cos(self.yaw_rad), np.sin(self.yaw_rad)], -1)
 
 
+def _picker(idx: list[int], n_all: int):
+    """A function taking the items ``idx`` of an ``n_all``-tuple as a tuple, in one
+    call (None when ``idx`` is every item, in order)."""
+    if idx == list(range(n_all)):
+        return None
+    if len(idx) > 1:
+        return itemgetter(*idx)
+    if idx:
+        i = idx[0]
+        return lambda row: (row[i],)
+    return lambda row: ()
+
+
 class AgentBook:
     """Constants of every agent seen in the episode (size, class), by id."""
 
@@ -74,20 +87,14 @@ class AgentBook:
             cls = np.array([self.static[v].agent_class for v in ids], np.int64)
             for a in (size, cls):
                 a.setflags(write=False)  # shared by the frames of these ids
-            # the road ids of these rows in one call (None: all rows)
-            roads = None if len(idx) == len(ids_all) else itemgetter(*idx) if idx else None
             self._rows_key = key
-            self._rows_val = (np.array(idx, np.int64), ids, size, cls, roads, len(idx))
+            self._rows_val = (np.array(idx, np.int64), ids, size, cls, _picker(idx, len(ids_all)))
         return self._rows_val
 
     def frame(self, f: FrameState, exclude: str) -> AgentFrame:
         """The agents of ``f`` except ``exclude`` (the ego)."""
-        idx, ids, size, cls, roads, n = self._rows(f.ids, exclude)
-        if roads is None:
-            road_ids = f.road_ids if n else ()
-        else:
-            road_ids = roads(f.road_ids)
-            road_ids = road_ids if n > 1 else (road_ids,)
+        idx, ids, size, cls, pick = self._rows(f.ids, exclude)
+        n = len(ids)
         return AgentFrame(
             time_s=f.time_s,
             ids=ids,
@@ -98,7 +105,7 @@ class AgentBook:
             width_m=size[:, 1],
             height_m=size[:, 2],
             agent_class=cls,
-            road_ids=road_ids,
+            road_ids=f.road_ids if pick is None else pick(f.road_ids),
         )
 
 

@@ -62,3 +62,19 @@ def test_history_tracks_place_each_agent_in_its_row():
     np.testing.assert_array_equal(xy[2, 1:], [[3.0, 4.0], [0.0, 1.0]])  # b moved rows
     np.testing.assert_array_equal(xy[0, 2], [3.0, 4.0])
     assert yaw[2, 1] == 1.0 and yaw[2, 2] == 0.0 and not xy[3].any()
+
+
+def test_frame_road_ids_follow_the_kept_rows():
+    book = AgentBook()
+    book.update(_frame(("a", "b"), [_static("a", 4.0), _static("b", 4.0)]))
+    cases = {
+        ("a", "ego", "b"): ("ea", "eb"),  # several kept rows
+        ("ego", "a"): ("ea",),  # one
+        ("ego",): (),  # none
+        ("x", "ego"): (),  # none known
+        ("b", "a"): ("eb", "ea"),  # every row, in the frame's order
+    }
+    for ids, want in cases.items():
+        fr = book.frame(_frame(ids), "ego")
+        assert fr.road_ids == want, ids
+        assert isinstance(fr.road_ids, tuple)
