@@ -81,17 +81,22 @@ def _measure(tree: Path, planner: str, steps: int) -> float:
     return float(json.loads(out.stdout.strip().splitlines()[-1])["cpu_s"])
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--base", default="HEAD", help="Git revision to compare with (default HEAD).")
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--steps", type=int, default=3000, help="Env steps per run (10 Hz).")
     ap.add_argument("--planners", default="idm,prediction")
     ap.add_argument("--json", default=None)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.rounds < 1 or args.steps < 1:
         ap.error("--rounds and --steps must be at least 1")
     planners = [p for p in args.planners.split(",") if p]
+    from envs.planners import PLANNERS
+
+    unknown = sorted(set(planners) - set(PLANNERS))
+    if unknown or not planners:
+        ap.error(f"--planners {args.planners!r}: unknown {unknown}; known: {sorted(PLANNERS)}")
     rev = subprocess.run(
         ["git", "rev-parse", "--verify", f"{args.base}^{{commit}}"],
         cwd=ROOT,
@@ -170,7 +175,8 @@ def main() -> None:
                 indent=1,
             ),
         )
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -63,3 +63,29 @@ def test_sumo_step_split_times_both_kinds_of_step(tmp_path):
     # blocks of 10 alternate, the first of each left out: the two kinds take turns
     assert all(r["steps"] > 0 and r["median"] > 0.0 for r in d.values())
     assert abs(d["full env step"]["steps"] - d["simulation step alone"]["steps"]) <= 2 * 9
+
+
+def _env_ab():
+    spec = importlib.util.spec_from_file_location("env_ab", BENCH / "env_ab.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_env_ab_times_both_trees_and_names_bad_input(tmp_path, capsys):
+    mod = _env_ab()
+    out = tmp_path / "ab.json"
+    assert mod.main(["--base", "HEAD", "--rounds", "1", "--steps", "30", "--planners", "idm",
+                     "--json", str(out)]) == 0  # fmt: skip
+    d = json.loads(out.read_text())
+    (row,) = d["rows"]
+    assert row["planner"] == "idm" and len(row["base_runs_ms"]) == len(row["tree_runs_ms"]) == 1
+    assert row["base_ms_per_step"] > 0 and row["tree_ms_per_step"] > 0
+    assert row["speedup"] == pytest.approx(row["base_ms_per_step"] / row["tree_ms_per_step"])
+    for argv, msg in (
+        (["--base", "no-such-revision"], "no-such-revision"),
+        (["--planners", "idm,warp"], "warp"),
+    ):
+        with pytest.raises(SystemExit):
+            mod.main(argv)
+        assert msg in capsys.readouterr().err
