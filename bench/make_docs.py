@@ -1104,6 +1104,40 @@ def sumo_step_split() -> str:
     )
 
 
+@renderer("body_heading_fit", "body_heading_fit.json")
+def body_heading_fit() -> str:
+    """``bench/body_heading_fit.py``: the planner's body models along SUMO's true paths."""
+    d = load("body_heading_fit.json")
+    groups = [
+        "cars, turning",
+        "long vehicles, turning",
+        "cars, not turning",
+        "long vehicles, not turning",
+    ]
+    rows = []
+    for r in d["rows"]:
+        cells = [r["setting"]]
+        for g in groups:
+            x = r[g]
+            cells.append(
+                "-" if x["median_m"] is None else f"{x['median_m']:.2f} / {x['p95_m']:.2f}"
+            )
+        rows.append(cells)
+    n = {g: d["rows"][0][g]["windows"] for g in groups}
+    header = ["body heading", *(f"{g} ({n[g]:,})" for g in groups)]
+    su = d["setup"]
+    return md_table(header, rows, "lrrrr") + (
+        f"\n\nSUMO's own traffic on {', '.join(su['scenarios'])} (SUMO seeds "
+        f"{', '.join(map(str, su['seeds']))}, {su['seconds']:g} s each after a minute's warm-up); "
+        f"every vehicle moving at the window's start, every {su['every_steps'] / 10:g} s, its true "
+        f"centres over {su['horizon_steps'] / 10:g} s. Cell: median / 95th percentile over the "
+        "windows (their number in the header) of the largest distance over the window between "
+        "the body's end under the model and under SUMO's heading (half the length times the "
+        f"sine of the heading error), in metres. Long: at least {su['long_m']:g} m; turning: the "
+        f"heading changes by more than {su['turn_deg']:g} degrees over the window."
+    )
+
+
 @renderer("env_ab", "env_ab.json")
 def env_ab() -> str:
     """``bench/env_ab.py``: the env step cost of a base revision and the tree, interleaved."""

@@ -1,0 +1,214 @@
+"""How well the planner's body models turn SUMO's vehicles: headings along true futures.
+
+    python bench/body_heading_fit.py [--scenarios urban-4way-signal,priority-4way]
+        [--seconds 500] [--seeds 0,1,2,3] [--json bench/results/body_heading_fit.json]
+
+The prediction-aware planner turns each agent's box along a predicted path of its
+centre (:func:`envs.planners._travel_dirs`): towards each step's direction of travel,
+at most ``|step| / agent_turn_radius_m`` per step, and with ``agent_rear_axle_frac``
+about a rear axle that fraction of its length behind the centre. How a body turns
+decides whether a long vehicle's rear swings into the ego's margin. This script
+scores each setting without the closed loop: SUMO's own traffic on the presets is
+recorded at 10 Hz (``--seconds`` after a minute of warm-up, within the presets' ten
+minutes of demand, once per SUMO seed of ``--seeds``), and for every vehicle
+that is moving, every 0.5 s, its true centre path over the planner's 2.5 s is fed to
+the body model from its heading now; the headings it gives are compared with SUMO's.
+The error that matters for a margin is how far a body's end lands from where SUMO
+puts it: half the length times the sine of the heading error, the largest over the
+2.5 s, reported as medians and 95th percentiles, for cars (under 6 m) and long
+vehicles, turning (the heading changes by more than 20 degrees over the window) or
+not. A diagnostic row scores the tangent of the centre's path from the step before to
+the step after, which is not a planner option.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+HORIZON = 25
+"""Steps scored (the planner's ``horizon_steps``: 2.5 s at 10 Hz)."""
+EVERY = 5
+"""Window start every this many steps (2 Hz, the replanning rate)."""
+LONG_M = 6.0
+"""Vehicles at least this long count as long (buses, trucks)."""
+TURN_RAD = math.radians(20.0)
+"""A window is turning when the heading changes by more than this over it."""
+MOVING_MPS = 0.5
+SETTINGS = (
+    ("faces its direction of travel", 0.0, 0.0),
+    ("turn radius 4 m (the default)", 4.0, 0.0),
+    ("turn radius 4 m, rear axle 0.2", 4.0, 0.2),
+    ("turn radius 4 m, rear axle 0.25", 4.0, 0.25),
+    ("turn radius 4 m, rear axle 0.3", 4.0, 0.3),
+    ("turn radius 4 m, rear axle 0.4", 4.0, 0.4),
+    ("turn radius 4 m, rear axle 0.45", 4.0, 0.45),
+    ("rear axle 0.45, no turn radius", 0.0, 0.45),
+)
+"""(label, ``agent_turn_radius_m``, ``agent_rear_axle_frac``) scored."""
+CENTRAL = "the path's tangent (central difference; not a planner option)"
+"""A diagnostic row: each step's heading from the centre before it to the one after."""
+
+
+def record(scenario: str, seconds: float, seed: int) -> tuple[dict, dict]:
+    """SUMO's traffic at 10 Hz: per vehicle ``(steps, xy (n, 2), yaw (n,), speed (n,))``
+    (rows in time order; gaps where it was absent) and ``id -> (length, vulnerable)``."""
+    from envs.scenario_source import resolve_scenario
+    from envs.traffic import VULNERABLE
+    from sim.runner import SumoSimulation
+
+    files = resolve_scenario(scenario)
+    tracks: dict[str, list] = {}
+    static: dict[str, tuple[float, bool]] = {}
+    with SumoSimulation(files.sumocfg, seed=seed, extra_args=("--end", "1e7")) as sim:
+        sim.fast_forward(60.0)
+        for st in sim.known_agents().values():
+            static[st.agent_id] = (st.size_m[0], st.agent_class in VULNERABLE)
+        for step in range(int(round(seconds * 10))):
+            f = sim.step()
+            for st in f.departed:
+                static[st.agent_id] = (st.size_m[0], st.agent_class in VULNERABLE)
+            for i, vid in enumerate(f.ids):
+                tracks.setdefault(vid, []).append(
+                    (step, f.xyz_m[i, 0], f.xyz_m[i, 1], f.yaw_rad[i], f.speed_mps[i])
+                )
+    out = {}
+    for vid, rows in tracks.items():
+        a = np.array(rows, np.float64)
+        out[vid] = (a[:, 0].astype(np.int64), a[:, 1:3], a[:, 3], a[:, 4])
+    return out, static
+
+
+def windows(tracks: dict, static: dict) -> dict[str, np.ndarray]:
+    """Every scored window: centre now ``pos0 (n, 2)``, heading now ``yaw0 (n,)``, true
+    centres ``fut (n, T, 2)`` and headings ``yaw (n, T)`` after it, ``length (n,)``."""
+    cols: dict[str, list] = {k: [] for k in ("pos0", "yaw0", "fut", "yaw", "length")}
+    for vid, (steps, xy, yaw, speed) in tracks.items():
+        length, vulnerable = static.get(vid, (0.0, True))
+        if vulnerable or length <= 0.0:
+            continue
+        for s in range(0, len(steps) - HORIZON, EVERY):
+            if steps[s + HORIZON] - steps[s] != HORIZON or speed[s] < MOVING_MPS:
+                continue  # absent somewhere in the window, or standing now
+            cols["pos0"].append(xy[s])
+            cols["yaw0"].append(yaw[s])
+            cols["fut"].append(xy[s + 1 : s + 1 + HORIZON])
+            cols["yaw"].append(yaw[s + 1 : s + 1 + HORIZON])
+            cols["length"].append(length)
+    return {k: np.array(v, np.float64) for k, v in cols.items()}
+
+
+def model_headings(w: dict[str, np.ndarray], turn_radius_m: float, rear_frac: float) -> np.ndarray:
+    """``(n, T)`` the planner's body headings (rad) along each window's true centres."""
+    from envs.planners import _travel_dirs
+
+    n = len(w["length"])
+    h0 = np.stack([np.cos(w["yaw0"]), np.sin(w["yaw0"])], -1)
+    dirs = _travel_dirs(
+        w["fut"][:, None],
+        w["pos0"],
+        h0,
+        np.full(n, turn_radius_m),
+        rear_frac * w["length"],
+    )[:, 0]  # (n, T, 2)
+    return np.arctan2(dirs[..., 1], dirs[..., 0])
+
+
+def central_headings(w: dict[str, np.ndarray]) -> np.ndarray:
+    """``(n, T)`` the heading from each true centre's predecessor to its successor (the
+    last step: from its predecessor)."""
+    path = np.concatenate([w["pos0"][:, None], w["fut"]], axis=1)  # (n, T + 1, 2)
+    after = np.concatenate([path[:, 2:], path[:, -1:]], axis=1)
+    v = after - path[:, :-1]
+    return np.arctan2(v[..., 1], v[..., 0])
+
+
+def end_errors(w: dict[str, np.ndarray], headings: np.ndarray) -> np.ndarray:
+    """``(n,)`` the largest distance (m) over each window between a body end with
+    ``headings`` and with SUMO's: ``L / 2 * |sin(heading error)|``."""
+    err = (headings - w["yaw"] + math.pi) % (2.0 * math.pi) - math.pi
+    return (0.5 * w["length"][:, None] * np.abs(np.sin(err))).max(axis=1)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenarios", default="urban-4way-signal,priority-4way")
+    ap.add_argument("--seconds", type=float, default=500.0)
+    ap.add_argument("--seeds", default="0,1,2,3", help="SUMO seeds, one recording each.")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    if args.seconds < HORIZON / 10.0:
+        ap.error(f"--seconds must be at least {HORIZON / 10.0:g} (one window)")
+    from scenarios.atomic import atomic_write_text
+
+    scenarios = [s for s in args.scenarios.split(",") if s]
+    try:
+        seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
+    except ValueError:
+        ap.error(f"--seeds {args.seeds!r}: expected integers separated by commas")
+    if not scenarios or not seeds:
+        ap.error("--scenarios and --seeds need at least one each")
+    parts = []
+    for sc in scenarios:
+        for seed in seeds:
+            print(f"recording {sc}, seed {seed} ({args.seconds:g} s)...", flush=True)
+            parts.append(windows(*record(sc, args.seconds, seed)))
+    w = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    if len(w["length"]) == 0:
+        print("no moving vehicle to score", file=sys.stderr)
+        return 1
+    turn = np.abs(((w["yaw"][:, -1] - w["yaw0"]) + math.pi) % (2 * math.pi) - math.pi)
+    groups = {
+        "cars, turning": (w["length"] < LONG_M) & (turn > TURN_RAD),
+        "cars, not turning": (w["length"] < LONG_M) & (turn <= TURN_RAD),
+        "long vehicles, turning": (w["length"] >= LONG_M) & (turn > TURN_RAD),
+        "long vehicles, not turning": (w["length"] >= LONG_M) & (turn <= TURN_RAD),
+    }
+    rows = []
+    for label, r, frac in (*SETTINGS, (CENTRAL, None, None)):
+        heads = central_headings(w) if r is None else model_headings(w, r, frac)
+        e = end_errors(w, heads)
+        row = {"setting": label, "agent_turn_radius_m": r, "agent_rear_axle_frac": frac}
+        for g, mask in groups.items():
+            x = e[mask]
+            row[g] = {
+                "windows": int(mask.sum()),
+                "median_m": float(np.median(x)) if len(x) else None,
+                "p95_m": float(np.percentile(x, 95)) if len(x) else None,
+            }
+        rows.append(row)
+        print(
+            f"{label:36s} "
+            + "  ".join(
+                f"{g}: {row[g]['median_m'] or 0:.2f}/{row[g]['p95_m'] or 0:.2f} m" for g in groups
+            ),
+            flush=True,
+        )
+    if args.json:
+        setup = {
+            "scenarios": scenarios,
+            "seconds": args.seconds,
+            "seeds": seeds,
+            "horizon_steps": HORIZON,
+            "every_steps": EVERY,
+            "long_m": LONG_M,
+            "turn_deg": math.degrees(TURN_RAD),
+        }
+        atomic_write_text(args.json, json.dumps({"setup": setup, "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
