@@ -17,8 +17,8 @@ The error that matters for a margin is how far a body's end lands from where SUM
 puts it: half the length times the sine of the heading error, the largest over the
 2.5 s, reported as medians and 95th percentiles, for cars (under 6 m) and long
 vehicles, turning (the heading changes by more than 20 degrees over the window) or
-not. A diagnostic row scores the tangent of the centre's path from the step before to
-the step after, which is not a planner option.
+not. ``agent_heading="tangent"`` turns a body towards its path's tangent (from the step
+before to the step after) instead of the direction of the step that reached it.
 """
 
 from __future__ import annotations
@@ -48,18 +48,17 @@ TURN_RAD = math.radians(20.0)
 """A window is turning when the heading changes by more than this over it."""
 MOVING_MPS = 0.5
 SETTINGS = (
-    ("faces its direction of travel", 0.0, 0.0),
-    ("turn radius 4 m (the default)", 4.0, 0.0),
-    ("turn radius 4 m, rear axle 0.2", 4.0, 0.2),
-    ("turn radius 4 m, rear axle 0.25", 4.0, 0.25),
-    ("turn radius 4 m, rear axle 0.3", 4.0, 0.3),
-    ("turn radius 4 m, rear axle 0.4", 4.0, 0.4),
-    ("turn radius 4 m, rear axle 0.45", 4.0, 0.45),
-    ("rear axle 0.45, no turn radius", 0.0, 0.45),
+    ("faces its direction of travel", 0.0, 0.0, "step"),
+    ("turn radius 4 m (the default)", 4.0, 0.0, "step"),
+    ("turn radius 4 m, rear axle 0.2", 4.0, 0.2, "step"),
+    ("turn radius 4 m, rear axle 0.25", 4.0, 0.25, "step"),
+    ("turn radius 4 m, rear axle 0.3", 4.0, 0.3, "step"),
+    ("turn radius 4 m, rear axle 0.4", 4.0, 0.4, "step"),
+    ("turn radius 4 m, rear axle 0.45", 4.0, 0.45, "step"),
+    ("faces its path's tangent", 0.0, 0.0, "tangent"),
+    ("turn radius 4 m, towards the path's tangent", 4.0, 0.0, "tangent"),
 )
-"""(label, ``agent_turn_radius_m``, ``agent_rear_axle_frac``) scored."""
-CENTRAL = "the path's tangent (central difference; not a planner option)"
-"""A diagnostic row: each step's heading from the centre before it to the one after."""
+"""(label, ``agent_turn_radius_m``, ``agent_rear_axle_frac``, ``agent_heading``) scored."""
 
 
 def record(scenario: str, seconds: float, seed: int) -> tuple[dict, dict]:
@@ -110,7 +109,9 @@ def windows(tracks: dict, static: dict) -> dict[str, np.ndarray]:
     return {k: np.array(v, np.float64) for k, v in cols.items()}
 
 
-def model_headings(w: dict[str, np.ndarray], turn_radius_m: float, rear_frac: float) -> np.ndarray:
+def model_headings(
+    w: dict[str, np.ndarray], turn_radius_m: float, rear_frac: float, heading: str = "step"
+) -> np.ndarray:
     """``(n, T)`` the planner's body headings (rad) along each window's true centres."""
     from envs.planners import _travel_dirs
 
@@ -122,17 +123,9 @@ def model_headings(w: dict[str, np.ndarray], turn_radius_m: float, rear_frac: fl
         h0,
         np.full(n, turn_radius_m),
         rear_frac * w["length"],
+        heading == "tangent",
     )[:, 0]  # (n, T, 2)
     return np.arctan2(dirs[..., 1], dirs[..., 0])
-
-
-def central_headings(w: dict[str, np.ndarray]) -> np.ndarray:
-    """``(n, T)`` the heading from each true centre's predecessor to its successor (the
-    last step: from its predecessor)."""
-    path = np.concatenate([w["pos0"][:, None], w["fut"]], axis=1)  # (n, T + 1, 2)
-    after = np.concatenate([path[:, 2:], path[:, -1:]], axis=1)
-    v = after - path[:, :-1]
-    return np.arctan2(v[..., 1], v[..., 0])
 
 
 def end_errors(w: dict[str, np.ndarray], headings: np.ndarray) -> np.ndarray:
@@ -177,10 +170,14 @@ def main(argv: list[str] | None = None) -> int:
         "long vehicles, not turning": (w["length"] >= LONG_M) & (turn <= TURN_RAD),
     }
     rows = []
-    for label, r, frac in (*SETTINGS, (CENTRAL, None, None)):
-        heads = central_headings(w) if r is None else model_headings(w, r, frac)
-        e = end_errors(w, heads)
-        row = {"setting": label, "agent_turn_radius_m": r, "agent_rear_axle_frac": frac}
+    for label, r, frac, heading in SETTINGS:
+        e = end_errors(w, model_headings(w, r, frac, heading))
+        row = {
+            "setting": label,
+            "agent_turn_radius_m": r,
+            "agent_rear_axle_frac": frac,
+            "agent_heading": heading,
+        }
         for g, mask in groups.items():
             x = e[mask]
             row[g] = {

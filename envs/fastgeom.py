@@ -337,7 +337,7 @@ def speed_profiles(
 
 
 @numba.njit(cache=True, inline="always")
-def _travel_dirs(fut, pos0, h0, turn_r, rear, i, k, out):  # pragma: no cover - compiled
+def _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, i, k, out):  # pragma: no cover
     """``out[t]``: the unit heading of agent i's body at step t of its sample k
     (:func:`envs.planners._travel_dirs`): with ``turn_r[i]`` and ``rear[i]`` 0 its
     direction of travel from step t-1 (its centre now for t = 0) to step t, its heading
@@ -345,7 +345,9 @@ def _travel_dirs(fut, pos0, h0, turn_r, rear, i, k, out):  # pragma: no cover - 
     ``h0[i]``) turned towards that direction by at most ``|step| / R``, kept while it
     barely moves; with a rear axle ``rear[i] = d > 0`` behind the centre the direction
     turned towards is the one from the rear axle to step t's centre, and the rear axle
-    then lies ``d`` behind that centre along the heading."""
+    then lies ``d`` behind that centre along the heading; with ``tangent`` the direction
+    of travel at step t is the one from step t-1 to step t+1 (the last step: to t)."""
+    t_n = fut.shape[2]
     px, py = pos0[i, 0], pos0[i, 1]
     hx, hy = h0[i, 0], h0[i, 1]
     r, d = turn_r[i], rear[i]
@@ -357,6 +359,11 @@ def _travel_dirs(fut, pos0, h0, turn_r, rear, i, k, out):  # pragma: no cover - 
         nrm = math.sqrt(dx * dx + dy * dy)
         if nrm > 0.05:
             ux, uy = dx / max(nrm, 1e-9), dy / max(nrm, 1e-9)
+            if tangent and t + 1 < t_n:
+                gx, gy = fut[i, k, t + 1, 0] - px, fut[i, k, t + 1, 1] - py
+                gn = math.sqrt(gx * gx + gy * gy)
+                if gn > 1e-9:
+                    ux, uy = gx / max(gn, 1e-9), gy / max(gn, 1e-9)
             if d > 0.0:
                 cx, cy = fx - rx, fy - ry
                 cn = math.sqrt(cx * cx + cy * cy)
@@ -383,7 +390,7 @@ def _travel_dirs(fut, pos0, h0, turn_r, rear, i, k, out):  # pragma: no cover - 
 
 @numba.njit(cache=True)
 def _disc_hits(
-    e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon, turn_r, rear
+    e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon, turn_r, rear, tangent
 ):  # pragma: no cover
     c_n, t_n = e_xy.shape[0], e_xy.shape[1]
     n, k_n = fut.shape[0], fut.shape[1]
@@ -408,7 +415,7 @@ def _disc_hits(
         reach2 = reach * reach
         for k in range(k_n):
             # the agent's three discs along its direction of travel at every step
-            _travel_dirs(fut, pos0, h0, turn_r, rear, i, k, a_dir)
+            _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, i, k, a_dir)
             for t in range(t_n):
                 fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
                 for j in range(3):
@@ -451,6 +458,7 @@ def disc_hits(
     soon_steps: int,
     turn_radius_m: np.ndarray | float = 0.0,
     rear_axle_m: np.ndarray | float = 0.0,
+    tangent: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Compiled :func:`envs.planners.disc_hits` (same arguments and result).
 
@@ -473,6 +481,7 @@ def disc_hits(
         int(soon_steps),
         np.ascontiguousarray(np.broadcast_to(turn_radius_m, np.shape(a_r_m)), f).reshape(-1),
         np.ascontiguousarray(np.broadcast_to(rear_axle_m, np.shape(a_r_m)), f).reshape(-1),
+        bool(tangent),
     )
 
 
@@ -516,7 +525,7 @@ def _box_gap2(ax, ay, aux, auy, ahl, ahw, bx, by, bux, buy, bhl, bhw):  # pragma
 
 @numba.njit(cache=True)
 def _box_hits(
-    e_xy, e_dir, e_hl, e_hw, fut, pos0, h0, a_hl, a_hw, margin, soon, turn_r, rear
+    e_xy, e_dir, e_hl, e_hw, fut, pos0, h0, a_hl, a_hw, margin, soon, turn_r, rear, tangent
 ):  # pragma: no cover - compiled
     c_n, t_n = e_xy.shape[0], e_xy.shape[1]
     n, k_n = fut.shape[0], fut.shape[1]
@@ -532,7 +541,7 @@ def _box_hits(
         reach2 = reach * reach
         for k in range(k_n):
             # the agent's heading at every step
-            _travel_dirs(fut, pos0, h0, turn_r, rear, i, k, a_dir)
+            _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, i, k, a_dir)
             for c in range(c_n):
                 for t in range(t_n):
                     fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
@@ -564,6 +573,7 @@ def box_hits(
     soon_steps: int,
     turn_radius_m: np.ndarray | float = 0.0,
     rear_axle_m: np.ndarray | float = 0.0,
+    tangent: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Compiled :func:`envs.planners.box_hits` (same arguments and result).
 
@@ -587,6 +597,7 @@ def box_hits(
         int(soon_steps),
         np.ascontiguousarray(np.broadcast_to(turn_radius_m, np.shape(a_len_m)), f).reshape(-1),
         np.ascontiguousarray(np.broadcast_to(rear_axle_m, np.shape(a_len_m)), f).reshape(-1),
+        bool(tangent),
     )
 
 

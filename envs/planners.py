@@ -265,6 +265,10 @@ class PredictionPlannerParams:
             truck). 0: no rear axle (the body turns towards each step's direction of
             travel, bounded by ``agent_turn_radius_m``). Pedestrians and cyclists have
             none.
+        agent_heading: what a body turns towards at each step of a predicted path:
+            ``"step"``, the direction of the step that reached it, or ``"tangent"``,
+            the path's tangent there (from the step before to the step after), which
+            does not lag the path by half a step (:func:`_travel_dirs`).
         jerk_up_mps3, jerk_down_mps3: how fast the commanded acceleration may rise
             and fall between steps (and in the candidate profiles).
         max_lat_accel_mps2, max_yaw_rate_radps: curve speed: the ego slows so that
@@ -304,6 +308,7 @@ class PredictionPlannerParams:
     ignore_behind_m: float = 2.0
     agent_turn_radius_m: float = 4.0
     agent_rear_axle_frac: float = 0.0
+    agent_heading: str = "step"
     jerk_up_mps3: float = 3.5
     jerk_down_mps3: float = 3.5
     max_lat_accel_mps2: float = 3.0
@@ -326,6 +331,10 @@ class PredictionPlannerParams:
             raise ValueError(
                 f"agent_turn_radius_m={self.agent_turn_radius_m}: expected >= 0 (0: unbounded)"
             )
+        if self.agent_heading not in AGENT_HEADINGS:
+            raise ValueError(
+                f"unknown agent_heading {self.agent_heading!r}; known: {list(AGENT_HEADINGS)}"
+            )
         if not 0.0 <= self.agent_rear_axle_frac < 0.5:
             raise ValueError(
                 f"agent_rear_axle_frac={self.agent_rear_axle_frac}: expected in [0, 0.5) (a"
@@ -335,6 +344,8 @@ class PredictionPlannerParams:
 
 BODY_MODELS = ("boxes", "discs")
 """Body models of the prediction-aware planner's risk test (``PredictionPlannerParams.body``)."""
+AGENT_HEADINGS = ("step", "tangent")
+"""What an agent's body turns towards along its path (``agent_heading``)."""
 
 #: How a planner drove before a setting of it was recorded in the results: a result that
 #: lacks one of these settings ran with this value, not with today's default (the other
@@ -408,6 +419,7 @@ def disc_hits(
     soon_steps: int,
     turn_radius_m: np.ndarray | float = 0.0,
     rear_axle_m: np.ndarray | float = 0.0,
+    tangent: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which candidate profiles conflict with which predicted samples (NumPy
     reference of :func:`envs.fastgeom.disc_hits`).
@@ -428,12 +440,14 @@ def disc_hits(
             fast its body turns along its future (:func:`_travel_dirs`; 0: unbounded).
         rear_axle_m: ``(n,)`` (or one) distance per agent from its centre back to the
             rear axle its body turns about (:func:`_travel_dirs`; 0: none), m.
+        tangent: a body turns towards its path's tangent, not its last step's
+            direction (:func:`_travel_dirs`).
 
     Returns:
         ``(C, n, K)`` bool conflicts at any step, and ``(C, n, K)`` bool conflicts
         whose first step is before ``soon_steps``.
     """
-    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m, rear_axle_m)  # (n, K, T, 2)
+    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m, rear_axle_m, tangent)  # (n, K, T, 2)
     a_off = _disc_offsets(a_len_m)  # (n, 3)
     a_disc = (
         fut[..., None, :] + a_off[:, None, None, :, None] * f_dir[..., None, :]
@@ -455,6 +469,7 @@ def _travel_dirs(
     h0: np.ndarray,
     turn_radius_m: np.ndarray | float = 0.0,
     rear_axle_m: np.ndarray | float = 0.0,
+    tangent: bool = False,
 ) -> np.ndarray:
     """``(n, K, T, 2)`` unit headings of the bodies of predicted futures.
 
@@ -473,13 +488,25 @@ def _travel_dirs(
     car's rear axle follows its front). A long vehicle's heading then changes only as
     fast as its path bends over its length, and its rear follows its path instead of
     swinging out of its lane at the start of a turn. ``R`` still bounds the turn.
+
+    With ``tangent`` the direction of travel at step t is the path's tangent there, from
+    the centre at step t-1 to the one at step t+1 (the last step: from t-1 to t), rather
+    than the direction of the step from t-1 to t, which lags the path by half a step;
+    whether the agent barely moves is still judged by that step. The rear axle's
+    direction replaces either.
     """
     n, k, t = fut.shape[:3]
     start = np.repeat(pos0[:, None, None], k, 1).astype(np.float64)  # (n, K, 1, 2)
-    step = np.diff(np.concatenate([start, fut], axis=2), axis=2)
+    prev = np.concatenate([start, fut], axis=2)  # (n, K, T + 1, 2): centre before each step
+    step = np.diff(prev, axis=2)
     norm = np.linalg.norm(step, axis=-1, keepdims=True)
     moving = norm > 0.05
-    raw = np.where(moving, step / np.maximum(norm, 1e-9), h0[:, None, None])
+    along = step / np.maximum(norm, 1e-9)
+    if tangent and t > 1:
+        ahead = np.concatenate([fut[:, :, 1:], fut[:, :, -1:]], axis=2) - prev[:, :, :-1]
+        a_n = np.linalg.norm(ahead, axis=-1, keepdims=True)
+        along = np.where(a_n > 1e-9, ahead / np.maximum(a_n, 1e-9), along)
+    raw = np.where(moving, along, h0[:, None, None])
     r = np.broadcast_to(np.asarray(turn_radius_m, np.float64), (n,))
     d = np.broadcast_to(np.asarray(rear_axle_m, np.float64), (n,))
     if not np.any(r > 0.0) and not np.any(d > 0.0):
@@ -521,6 +548,7 @@ def box_hits(
     soon_steps: int,
     turn_radius_m: np.ndarray | float = 0.0,
     rear_axle_m: np.ndarray | float = 0.0,
+    tangent: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which candidate profiles conflict with which predicted samples, the bodies as
     oriented boxes (NumPy reference of :func:`envs.fastgeom.box_hits`).
@@ -542,11 +570,13 @@ def box_hits(
             fast its body turns along its future (:func:`_travel_dirs`; 0: unbounded).
         rear_axle_m: ``(n,)`` (or one) distance per agent from its centre back to the
             rear axle its body turns about (:func:`_travel_dirs`; 0: none), m.
+        tangent: a body turns towards its path's tangent, not its last step's
+            direction (:func:`_travel_dirs`).
 
     Returns:
         as :func:`disc_hits`.
     """
-    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m, rear_axle_m)[None]  # (1, n, K, T, 2)
+    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m, rear_axle_m, tangent)[None]
     a_hl = 0.5 * np.asarray(a_len_m, np.float64)[None, :, None, None]
     a_hw = 0.5 * np.asarray(a_wid_m, np.float64)[None, :, None, None]
     ex, ey = e_xy[:, None, None, :, 0], e_xy[:, None, None, :, 1]  # (C, 1, 1, T)
@@ -917,14 +947,17 @@ class PredictionAwarePlanner(Planner):
         vulnerable = obs["agents"][sel, _A["vulnerable"]] > 0.5
         turn_r = np.where(vulnerable, 0.0, p.agent_turn_radius_m)  # (n,)
         rear = np.where(vulnerable, 0.0, p.agent_rear_axle_frac * a_len)  # (n,)
+        tangent = p.agent_heading == "tangent"
         if p.body == "boxes":  # (C, n, K) each; = box_hits, compiled
             hit, hit_soon = fastgeom.box_hits(
-                e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, soon, turn_r, rear
-            )
+                e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, soon, turn_r,
+                rear, tangent,
+            )  # fmt: skip
         else:  # = disc_hits, compiled
             hit, hit_soon = fastgeom.disc_hits(
-                e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon, turn_r, rear
-            )
+                e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon, turn_r,
+                rear, tangent,
+            )  # fmt: skip
         for h, out in ((hit, risks), (hit_soon, soon_risks)):
             p_agent = np.clip(np.einsum("nk,cnk->cn", w, h.astype(np.float64)), 0.0, 1.0)
             risk = 1.0 - np.prod(1.0 - p_agent, axis=1)  # (C,)

@@ -41,11 +41,13 @@ def test_a_tangent_heading_scores_zero_and_a_lagging_one_does_not(fit):
     assert fit.end_errors(w, w["yaw"]).item() == pytest.approx(0.0, abs=1e-12)
     lag = fit.end_errors(w, w["yaw"] - math.radians(10.0)).item()
     assert lag == pytest.approx(2.25 * math.sin(math.radians(10.0)))
-    # on a circle the central difference is the tangent (up to the last step's lag)
-    c = fit.end_errors({**w, "fut": w["fut"][:, :-1], "yaw": w["yaw"][:, :-1]},
-                       fit.central_headings(w)[:, :-1])  # fmt: skip
+    # on a circle the tangent heading is the tangent, up to the last step (no step after)
+    tangent = fit.model_headings(w, 0.0, 0.0, "tangent")[:, :-1]
+    c = fit.end_errors({**w, "yaw": w["yaw"][:, :-1]}, tangent)
     assert c.item() < 1e-9
-    assert fit.end_errors(w, fit.model_headings(w, 4.0, 0.25)).item() > 0.01  # the axle lags
+    step = fit.end_errors(w, fit.model_headings(w, 0.0, 0.0, "step")).item()
+    assert step > 0.01  # the step's direction lags by half a step
+    assert fit.end_errors(w, fit.model_headings(w, 4.0, 0.25)).item() > step  # the axle more
 
 
 def test_main_writes_every_setting_and_names_bad_input(fit, tmp_path, capsys):
@@ -53,7 +55,7 @@ def test_main_writes_every_setting_and_names_bad_input(fit, tmp_path, capsys):
     argv = ["--scenarios", "priority-4way", "--seconds", "40", "--seeds", "0", "--json", str(out)]
     assert fit.main(argv) == 0
     d = json.loads(out.read_text())
-    assert [r["setting"] for r in d["rows"]] == [s[0] for s in fit.SETTINGS] + [fit.CENTRAL]
+    assert [r["setting"] for r in d["rows"]] == [s[0] for s in fit.SETTINGS]
     first = d["rows"][0]
     assert sum(first[g]["windows"] for g in first if isinstance(first[g], dict)) > 0
     with pytest.raises(SystemExit):

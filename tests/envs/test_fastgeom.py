@@ -244,7 +244,23 @@ def test_disc_hits_equal_reference_near_the_limit():
         h0 = np.stack([np.cos(h), np.sin(h)], -1).astype(np.float32).astype(np.float64)
         turn_r = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(2.0, 10.0, n))
         rear = np.where(rng.random(n) < 0.4, 0.0, rng.uniform(0.1, 0.45, n) * a_len)
-        args = (e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, 5, turn_r, rear)
+        tangent = bool(rng.random() < 0.5)
+        args = (
+            e_xy,
+            e_dir,
+            e_len,
+            e_r,
+            fut,
+            pos0,
+            h0,
+            a_len,
+            a_r,
+            margin,
+            5,
+            turn_r,
+            rear,
+            tangent,
+        )
         got, want = fastgeom.disc_hits(*args), disc_hits(*args)
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
@@ -277,7 +293,23 @@ def test_box_hits_and_gaps_equal_reference_near_the_limit():
         h0 = np.stack([np.cos(h), np.sin(h)], -1).astype(np.float32).astype(np.float64)
         turn_r = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(2.0, 10.0, n))
         rear = np.where(rng.random(n) < 0.4, 0.0, rng.uniform(0.1, 0.45, n) * a_len)
-        args = (e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, 5, turn_r, rear)
+        tangent = bool(rng.random() < 0.5)
+        args = (
+            e_xy,
+            e_dir,
+            e_len,
+            e_wid,
+            fut,
+            pos0,
+            h0,
+            a_len,
+            a_wid,
+            margin,
+            5,
+            turn_r,
+            rear,
+            tangent,
+        )
         got, want = fastgeom.box_hits(*args), box_hits(*args)
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
@@ -415,7 +447,7 @@ def test_turn_radius_bounds_how_fast_a_body_turns(impl):
         if impl == "reference":
             return _travel_dirs(fut, pos0, h0, r)
         out = np.empty((fut.shape[2], 2))
-        fastgeom._travel_dirs(fut, pos0, h0, np.array([float(r)]), np.zeros(1), 0, 0, out)
+        fastgeom._travel_dirs(fut, pos0, h0, np.array([float(r)]), np.zeros(1), False, 0, 0, out)
         return out[None, None]
 
     rad, step = 6.0, 0.45
@@ -464,7 +496,9 @@ def _dirs(impl, fut, pos0, h0, r, d):
     if impl == "reference":
         return _travel_dirs(fut, pos0, h0, r, d)[0, 0]
     out = np.empty((fut.shape[2], 2))
-    fastgeom._travel_dirs(fut, pos0, h0, np.array([float(r)]), np.array([float(d)]), 0, 0, out)
+    fastgeom._travel_dirs(
+        fut, pos0, h0, np.array([float(r)]), np.array([float(d)]), False, 0, 0, out
+    )
     return out
 
 
@@ -578,3 +612,36 @@ def test_const_vel_equals_const_vel_predictor():
         got = fastgeom.const_vel(xy, valid, delta, 0.1, k)
         assert got.dtype == want.dtype and got.shape == want.shape, trial
         np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}")
+
+
+@pytest.mark.parametrize("impl", ["reference", "compiled"])
+def test_a_tangent_heading_does_not_lag_a_circle(impl):
+    """On a circle the step direction lags the tangent by half a step's angle; the
+    tangent heading (from the step before to the step after) is the tangent itself."""
+    from envs.planners import _travel_dirs
+
+    rho, n = 20.0, 12
+    ang = np.linspace(0.0, 0.5, n + 1)
+    pts = rho * np.stack([np.sin(ang), 1.0 - np.cos(ang)], -1)
+    fut, pos0, h0 = pts[None, None, 1:], pts[:1], np.array([[1.0, 0.0]])
+
+    def dirs(tangent):
+        if impl == "reference":
+            return _travel_dirs(fut, pos0, h0, 0.0, 0.0, tangent)[0, 0]
+        out = np.empty((n, 2))
+        fastgeom._travel_dirs(fut, pos0, h0, np.zeros(1), np.zeros(1), tangent, 0, 0, out)
+        return out
+
+    want = np.stack([np.cos(ang[1:]), np.sin(ang[1:])], -1)  # the tangent at each point
+    step = np.degrees(np.arccos(np.clip((dirs(False) * want).sum(-1), -1, 1)))
+    tang = np.degrees(np.arccos(np.clip((dirs(True) * want).sum(-1), -1, 1)))
+    half = np.degrees(0.5 * (ang[1] - ang[0]))
+    np.testing.assert_allclose(step, half, atol=1e-6)
+    np.testing.assert_allclose(tang[:-1], 0.0, atol=1e-6)  # the last step has no step after
+
+
+def test_agent_heading_must_be_known():
+    from envs.planners import PredictionPlannerParams
+
+    with pytest.raises(ValueError, match="agent_heading"):
+        PredictionPlannerParams(agent_heading="chord")
