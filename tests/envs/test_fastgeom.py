@@ -567,12 +567,7 @@ def test_near_rows_equal_reference():
     rng = np.random.default_rng(5)
     kept = 0
     for trial in range(300):
-        c, t, n, k = (
-            rng.integers(1, 9),
-            rng.integers(1, 30),
-            rng.integers(0, 12),
-            rng.integers(1, 7),
-        )
+        c, t, n, k = (int(rng.integers(lo, hi)) for lo, hi in ((1, 9), (1, 30), (0, 12), (1, 7)))
         e_xy = np.cumsum(rng.normal(0, 1, (c, t, 2)), axis=1)
         fut = rng.uniform(-30, 30, (n, 1, 1, 2)) + np.cumsum(rng.normal(0, 1, (n, k, t, 2)), axis=2)
         reach = rng.uniform(0.0, 8.0, n)
@@ -593,12 +588,7 @@ def test_const_vel_equals_const_vel_predictor():
 
     rng = np.random.default_rng(9)
     for trial in range(100):
-        n, tau, delta, k = (
-            rng.integers(0, 12),
-            rng.integers(1, 8),
-            rng.integers(1, 45),
-            rng.integers(1, 21),
-        )
+        n, tau, delta, k = (int(rng.integers(a, b)) for a, b in ((0, 12), (1, 8), (1, 45), (1, 21)))
         xy = rng.uniform(-80, 80, (n, tau, 2)).astype(np.float32)
         valid = rng.random((n, tau)) < 0.7
         z = np.zeros(0, np.float32)
