@@ -874,6 +874,10 @@ PLANNER_PICKS = {
         "`agent_rear_axle_frac=0` (no rear axle)",
         "`agent_rear_axle_frac=0.25` (a rear axle a quarter of the length behind the centre)",
     ),
+    "tangent": (
+        '`agent_heading="step"` (the default)',
+        '`agent_heading="tangent"` (bodies turn towards their path\'s tangent)',
+    ),
 }
 """``closed_loop_<key>_pick`` (DROGON's predictions) and ``closed_loop_<key>_pick_cv``
 (Const-Vel's): ``drogon-sim compare`` of two settings of the prediction-aware planner on
