@@ -917,6 +917,13 @@ _register_planner_pick(
     seeds_note=", none of which the setting was found or picked on",
     where="on the suite's seeds",
 )
+_register_planner_pick(
+    "tangent",
+    *PLANNER_PICKS["tangent"],
+    name="closed_loop_tangent_held_out",
+    seeds_note=", none of which the setting was found or picked on",
+    where="on the suite's seeds",
+)
 
 
 @renderer("closed_loop_rear_paired", "closed_loop_rear_paired.json")
