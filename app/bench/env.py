@@ -49,7 +49,12 @@ import numpy as np  # noqa: E402
 
 
 def _rates(
-    sim_s: float, steps: int, wall_s: float, cpu_s: float, episodes: int, sumo_s: float | None = None
+    sim_s: float,
+    steps: int,
+    wall_s: float,
+    cpu_s: float,
+    episodes: int,
+    sumo_s: float | None = None,
 ) -> dict:
     out = {
         "sim_s_per_wall_s": sim_s / wall_s,
