@@ -38,7 +38,11 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-HORIZON = 25
+from envs.planners import PredictionPlannerParams, _travel_dirs  # noqa: E402
+from sim.conventions import wrap_angle  # noqa: E402
+
+_DEFAULT = PredictionPlannerParams()
+HORIZON = _DEFAULT.horizon_steps
 """Steps scored (the planner's ``horizon_steps``: 2.5 s at 10 Hz)."""
 EVERY = 5
 """Window start every this many steps (2 Hz, the replanning rate)."""
@@ -47,16 +51,17 @@ LONG_M = 6.0
 TURN_RAD = math.radians(20.0)
 """A window is turning when the heading changes by more than this over it."""
 MOVING_MPS = 0.5
+"""Windows start only where the vehicle moves at least this fast."""
+_R = _DEFAULT.agent_turn_radius_m
 SETTINGS = (
     ("faces its direction of travel", 0.0, 0.0, "step"),
-    ("turn radius 4 m (the default)", 4.0, 0.0, "step"),
-    ("turn radius 4 m, rear axle 0.2", 4.0, 0.2, "step"),
-    ("turn radius 4 m, rear axle 0.25", 4.0, 0.25, "step"),
-    ("turn radius 4 m, rear axle 0.3", 4.0, 0.3, "step"),
-    ("turn radius 4 m, rear axle 0.4", 4.0, 0.4, "step"),
-    ("turn radius 4 m, rear axle 0.45", 4.0, 0.45, "step"),
+    (f"turn radius {_R:g} m (the default)", _R, 0.0, "step"),
+    *(
+        (f"turn radius {_R:g} m, rear axle {f:g}", _R, f, "step")
+        for f in (0.2, 0.25, 0.3, 0.4, 0.45)
+    ),
     ("faces its path's tangent", 0.0, 0.0, "tangent"),
-    ("turn radius 4 m, towards the path's tangent", 4.0, 0.0, "tangent"),
+    (f"turn radius {_R:g} m, towards the path's tangent", _R, 0.0, "tangent"),
 )
 """(label, ``agent_turn_radius_m``, ``agent_rear_axle_frac``, ``agent_heading``) scored."""
 
@@ -113,8 +118,6 @@ def model_headings(
     w: dict[str, np.ndarray], turn_radius_m: float, rear_frac: float, heading: str = "step"
 ) -> np.ndarray:
     """``(n, T)`` the planner's body headings (rad) along each window's true centres."""
-    from envs.planners import _travel_dirs
-
     n = len(w["length"])
     h0 = np.stack([np.cos(w["yaw0"]), np.sin(w["yaw0"])], -1)
     dirs = _travel_dirs(
@@ -131,7 +134,7 @@ def model_headings(
 def end_errors(w: dict[str, np.ndarray], headings: np.ndarray) -> np.ndarray:
     """``(n,)`` the largest distance (m) over each window between a body end with
     ``headings`` and with SUMO's: ``L / 2 * |sin(heading error)|``."""
-    err = (headings - w["yaw"] + math.pi) % (2.0 * math.pi) - math.pi
+    err = wrap_angle(headings - w["yaw"])
     return (0.5 * w["length"][:, None] * np.abs(np.sin(err))).max(axis=1)
 
 
@@ -162,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     if len(w["length"]) == 0:
         print("no moving vehicle to score", file=sys.stderr)
         return 1
-    turn = np.abs(((w["yaw"][:, -1] - w["yaw0"]) + math.pi) % (2 * math.pi) - math.pi)
+    turn = np.abs(wrap_angle(w["yaw"][:, -1] - w["yaw0"]))
     groups = {
         "cars, turning": (w["length"] < LONG_M) & (turn > TURN_RAD),
         "cars, not turning": (w["length"] < LONG_M) & (turn <= TURN_RAD),
