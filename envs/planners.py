@@ -266,9 +266,10 @@ class PredictionPlannerParams:
             travel, bounded by ``agent_turn_radius_m``). Pedestrians and cyclists have
             none.
         agent_heading: what a body turns towards at each step of a predicted path:
-            ``"step"``, the direction of the step that reached it, or ``"tangent"``,
-            the path's tangent there (from the step before to the step after), which
-            does not lag the path by half a step (:func:`_travel_dirs`).
+            ``"tangent"`` (the default), the path's tangent there (from the step
+            before to the step after), or ``"step"``, the direction of the step that
+            reached it, which lags the path by half a step (:func:`_travel_dirs`;
+            ``bench/body_heading_fit.py`` scores both against SUMO's own headings).
         jerk_up_mps3, jerk_down_mps3: how fast the commanded acceleration may rise
             and fall between steps (and in the candidate profiles).
         max_lat_accel_mps2, max_yaw_rate_radps: curve speed: the ego slows so that
@@ -308,7 +309,7 @@ class PredictionPlannerParams:
     ignore_behind_m: float = 2.0
     agent_turn_radius_m: float = 4.0
     agent_rear_axle_frac: float = 0.0
-    agent_heading: str = "step"
+    agent_heading: str = "tangent"
     jerk_up_mps3: float = 3.5
     jerk_down_mps3: float = 3.5
     max_lat_accel_mps2: float = 3.0
@@ -352,7 +353,7 @@ AGENT_HEADINGS = ("step", "tangent")
 #: settings a result lacks were added at the value that kept the planner as it was, their
 #: default). ``envs.suite.merge_results`` reads a result's missing settings so.
 SETTINGS_BEFORE_RECORDED: dict[str, dict[str, object]] = {
-    "prediction": {"touch_tiebreak_inside": False},
+    "prediction": {"touch_tiebreak_inside": False, "agent_heading": "step"},
 }
 
 
