@@ -18,7 +18,9 @@ puts it: half the length times the sine of the heading error, the largest over t
 2.5 s, reported as medians and 95th percentiles, for cars (under 6 m) and long
 vehicles, turning (the heading changes by more than 20 degrees over the window) or
 not. ``agent_heading="tangent"`` turns a body towards its path's tangent (from the step
-before to the step after) instead of the direction of the step that reached it.
+before to the step after) instead of the direction of the step that reached it;
+``agent_heading="chord"`` towards the chord of its path from ``agent_chord_frac`` of its
+length behind its centre to as far ahead (a body whose front and rear stay on the path).
 """
 
 from __future__ import annotations
@@ -53,17 +55,35 @@ TURN_RAD = math.radians(20.0)
 MOVING_MPS = 0.5
 """Windows start only where the vehicle moves at least this fast."""
 _R = _DEFAULT.agent_turn_radius_m
-SETTINGS = (
-    ("faces its direction of travel", 0.0, 0.0, "step"),
-    (f"turn radius {_R:g} m (the default)", _R, 0.0, "step"),
+
+
+def _label(text: str, r: float, rear: float, heading: str, chord: float) -> str:
+    """``text``, marked where it is the planner's default."""
+    d = _DEFAULT
+    same = (r, rear, heading) == (d.agent_turn_radius_m, d.agent_rear_axle_frac, d.agent_heading)
+    if same and (heading != "chord" or chord == d.agent_chord_frac):
+        return f"{text} (the default)"
+    return text
+
+
+_SETTINGS = (
+    ("faces its direction of travel", 0.0, 0.0, "step", 0.0),
+    (f"turn radius {_R:g} m, towards each step's direction", _R, 0.0, "step", 0.0),
     *(
-        (f"turn radius {_R:g} m, rear axle {f:g}", _R, f, "step")
+        (f"turn radius {_R:g} m, rear axle {f:g}", _R, f, "step", 0.0)
         for f in (0.2, 0.25, 0.3, 0.4, 0.45)
     ),
-    ("faces its path's tangent", 0.0, 0.0, "tangent"),
-    (f"turn radius {_R:g} m, towards the path's tangent", _R, 0.0, "tangent"),
+    ("faces its path's tangent", 0.0, 0.0, "tangent", 0.0),
+    (f"turn radius {_R:g} m, towards the path's tangent", _R, 0.0, "tangent", 0.0),
+    ("faces the chord from L/4 behind to L/4 ahead", 0.0, 0.0, "chord", 0.25),
+    *(
+        (f"turn radius {_R:g} m, towards the chord of +-{f:g} L", _R, 0.0, "chord", f)
+        for f in (0.2, 0.25, 0.3)
+    ),
 )
-"""(label, ``agent_turn_radius_m``, ``agent_rear_axle_frac``, ``agent_heading``) scored."""
+SETTINGS = tuple((_label(*s), *s[1:]) for s in _SETTINGS)
+"""(label, ``agent_turn_radius_m``, ``agent_rear_axle_frac``, ``agent_heading``,
+``agent_chord_frac``) scored."""
 
 
 def record(scenario: str, seconds: float, seed: int) -> tuple[dict, dict]:
@@ -115,9 +135,14 @@ def windows(tracks: dict, static: dict) -> dict[str, np.ndarray]:
 
 
 def model_headings(
-    w: dict[str, np.ndarray], turn_radius_m: float, rear_frac: float, heading: str = "step"
+    w: dict[str, np.ndarray],
+    turn_radius_m: float,
+    rear_frac: float,
+    heading: str = "step",
+    chord_frac: float = 0.0,
 ) -> np.ndarray:
-    """``(n, T)`` the planner's body headings (rad) along each window's true centres."""
+    """``(n, T)`` the planner's body headings (rad) along each window's true centres
+    (as the planner turns a vehicle's body: ``"chord"`` with the tangent behind it)."""
     n = len(w["length"])
     h0 = np.stack([np.cos(w["yaw0"]), np.sin(w["yaw0"])], -1)
     dirs = _travel_dirs(
@@ -126,7 +151,8 @@ def model_headings(
         h0,
         np.full(n, turn_radius_m),
         rear_frac * w["length"],
-        heading == "tangent",
+        heading in ("tangent", "chord"),
+        (chord_frac if heading == "chord" else 0.0) * w["length"],
     )[:, 0]  # (n, T, 2)
     return np.arctan2(dirs[..., 1], dirs[..., 0])
 
@@ -173,13 +199,14 @@ def main(argv: list[str] | None = None) -> int:
         "long vehicles, not turning": (w["length"] >= LONG_M) & (turn <= TURN_RAD),
     }
     rows = []
-    for label, r, frac, heading in SETTINGS:
-        e = end_errors(w, model_headings(w, r, frac, heading))
+    for label, r, frac, heading, chord in SETTINGS:
+        e = end_errors(w, model_headings(w, r, frac, heading, chord))
         row = {
             "setting": label,
             "agent_turn_radius_m": r,
             "agent_rear_axle_frac": frac,
             "agent_heading": heading,
+            "agent_chord_frac": chord,
         }
         for g, mask in groups.items():
             x = e[mask]
@@ -190,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
             }
         rows.append(row)
         print(
-            f"{label:36s} "
+            f"{label:52s} "
             + "  ".join(
                 f"{g}: {row[g]['median_m'] or 0:.2f}/{row[g]['p95_m'] or 0:.2f} m" for g in groups
             ),

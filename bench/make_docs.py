@@ -875,7 +875,7 @@ PLANNER_PICKS = {
         "`agent_rear_axle_frac=0.25` (a rear axle a quarter of the length behind the centre)",
     ),
     "tangent": (
-        '`agent_heading="step"` (the default)',
+        '`agent_heading="step"` (the default then)',
         '`agent_heading="tangent"` (bodies turn towards their path\'s tangent)',
     ),
 }

@@ -337,7 +337,26 @@ def speed_profiles(
 
 
 @numba.njit(cache=True, inline="always")
-def _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, i, k, out):  # pragma: no cover
+def _path_point(q, s_cum, s, hx, hy, lx, ly):  # pragma: no cover - compiled
+    """The point at arc length ``s`` of the path ``q`` (``(T + 1, 2)``, arc lengths
+    ``s_cum``): before its start back along ``(hx, hy)``, past its end on along
+    ``(lx, ly)`` (as :func:`envs.planners._chord_dirs`)."""
+    t = q.shape[0] - 1
+    if s < 0.0:
+        return q[0, 0] + s * hx, q[0, 1] + s * hy
+    if s > s_cum[t]:
+        e = s - s_cum[t]
+        return q[t, 0] + e * lx, q[t, 1] + e * ly
+    j = 0
+    while j < t - 1 and s_cum[j + 1] < s:
+        j += 1
+    ln = s_cum[j + 1] - s_cum[j]
+    f = (s - s_cum[j]) / ln if ln > 0.0 else 0.0
+    return q[j, 0] + f * (q[j + 1, 0] - q[j, 0]), q[j, 1] + f * (q[j + 1, 1] - q[j, 1])
+
+
+@numba.njit(cache=True, inline="always")
+def _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, chord, i, k, out):  # pragma: no cover
     """``out[t]``: the unit heading of agent i's body at step t of its sample k
     (:func:`envs.planners._travel_dirs`): with ``turn_r[i]`` and ``rear[i]`` 0 its
     direction of travel from step t-1 (its centre now for t = 0) to step t, its heading
@@ -346,11 +365,29 @@ def _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, i, k, out):  # pragma: no
     barely moves; with a rear axle ``rear[i] = d > 0`` behind the centre the direction
     turned towards is the one from the rear axle to step t's centre, and the rear axle
     then lies ``d`` behind that centre along the heading; with ``tangent`` the direction
-    of travel at step t is the one from step t-1 to step t+1 (the last step: to t)."""
+    of travel at step t is the one from step t-1 to step t+1 (the last step: to t);
+    with ``chord[i] = c > 0`` it is the chord of the path from ``c`` behind the centre
+    to ``c`` ahead of it (before the rear axle's)."""
     t_n = fut.shape[2]
     px, py = pos0[i, 0], pos0[i, 1]
     hx, hy = h0[i, 0], h0[i, 1]
-    r, d = turn_r[i], rear[i]
+    r, d, c = turn_r[i], rear[i], chord[i]
+    if c > 0.0:  # the path (the centre now, then every step) and its arc lengths
+        q = np.empty((t_n + 1, 2))
+        s_cum = np.empty(t_n + 1)
+        q[0, 0], q[0, 1], s_cum[0] = px, py, 0.0
+        lx, ly = hx, hy  # the direction the path goes on in past its end
+        for t in range(t_n):
+            q[t + 1, 0], q[t + 1, 1] = fut[i, k, t, 0], fut[i, k, t, 1]
+            sx, sy = q[t + 1, 0] - q[t, 0], q[t + 1, 1] - q[t, 1]
+            sn = math.sqrt(sx * sx + sy * sy)
+            s_cum[t + 1] = s_cum[t] + sn
+            if sn > 0.0:
+                lx, ly = sx / sn, sy / sn
+    else:
+        q = np.empty((1, 2))
+        s_cum = np.empty(1)
+        lx, ly = hx, hy
     follow = r > 0.0 or d > 0.0
     rx, ry = px - d * hx, py - d * hy
     for t in range(fut.shape[2]):
@@ -364,6 +401,13 @@ def _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, i, k, out):  # pragma: no
                 gn = math.sqrt(gx * gx + gy * gy)
                 if gn > 1e-9:
                     ux, uy = gx / max(gn, 1e-9), gy / max(gn, 1e-9)
+            if c > 0.0:
+                bx, by = _path_point(q, s_cum, s_cum[t + 1] - c, h0[i, 0], h0[i, 1], lx, ly)
+                ax, ay = _path_point(q, s_cum, s_cum[t + 1] + c, h0[i, 0], h0[i, 1], lx, ly)
+                cx, cy = ax - bx, ay - by
+                cn = math.sqrt(cx * cx + cy * cy)
+                if cn > 1e-9:
+                    ux, uy = cx / max(cn, 1e-9), cy / max(cn, 1e-9)
             if d > 0.0:
                 cx, cy = fx - rx, fy - ry
                 cn = math.sqrt(cx * cx + cy * cy)
@@ -390,7 +434,21 @@ def _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, i, k, out):  # pragma: no
 
 @numba.njit(cache=True)
 def _disc_hits(
-    e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon, turn_r, rear, tangent
+    e_xy,
+    e_dir,
+    e_len,
+    e_r,
+    fut,
+    pos0,
+    h0,
+    a_len,
+    a_r,
+    margin,
+    soon,
+    turn_r,
+    rear,
+    tangent,
+    chord,
 ):  # pragma: no cover
     c_n, t_n = e_xy.shape[0], e_xy.shape[1]
     n, k_n = fut.shape[0], fut.shape[1]
@@ -415,7 +473,7 @@ def _disc_hits(
         reach2 = reach * reach
         for k in range(k_n):
             # the agent's three discs along its direction of travel at every step
-            _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, i, k, a_dir)
+            _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, chord, i, k, a_dir)
             for t in range(t_n):
                 fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
                 for j in range(3):
@@ -459,6 +517,7 @@ def disc_hits(
     turn_radius_m: np.ndarray | float = 0.0,
     rear_axle_m: np.ndarray | float = 0.0,
     tangent: bool = False,
+    chord_m: np.ndarray | float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Compiled :func:`envs.planners.disc_hits` (same arguments and result).
 
@@ -482,6 +541,7 @@ def disc_hits(
         np.ascontiguousarray(np.broadcast_to(turn_radius_m, np.shape(a_r_m)), f).reshape(-1),
         np.ascontiguousarray(np.broadcast_to(rear_axle_m, np.shape(a_r_m)), f).reshape(-1),
         bool(tangent),
+        np.ascontiguousarray(np.broadcast_to(chord_m, np.shape(a_r_m)), f).reshape(-1),
     )
 
 
@@ -525,7 +585,21 @@ def _box_gap2(ax, ay, aux, auy, ahl, ahw, bx, by, bux, buy, bhl, bhw):  # pragma
 
 @numba.njit(cache=True)
 def _box_hits(
-    e_xy, e_dir, e_hl, e_hw, fut, pos0, h0, a_hl, a_hw, margin, soon, turn_r, rear, tangent
+    e_xy,
+    e_dir,
+    e_hl,
+    e_hw,
+    fut,
+    pos0,
+    h0,
+    a_hl,
+    a_hw,
+    margin,
+    soon,
+    turn_r,
+    rear,
+    tangent,
+    chord,
 ):  # pragma: no cover - compiled
     c_n, t_n = e_xy.shape[0], e_xy.shape[1]
     n, k_n = fut.shape[0], fut.shape[1]
@@ -541,7 +615,7 @@ def _box_hits(
         reach2 = reach * reach
         for k in range(k_n):
             # the agent's heading at every step
-            _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, i, k, a_dir)
+            _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, chord, i, k, a_dir)
             for c in range(c_n):
                 for t in range(t_n):
                     fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
@@ -574,6 +648,7 @@ def box_hits(
     turn_radius_m: np.ndarray | float = 0.0,
     rear_axle_m: np.ndarray | float = 0.0,
     tangent: bool = False,
+    chord_m: np.ndarray | float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Compiled :func:`envs.planners.box_hits` (same arguments and result).
 
@@ -598,6 +673,7 @@ def box_hits(
         np.ascontiguousarray(np.broadcast_to(turn_radius_m, np.shape(a_len_m)), f).reshape(-1),
         np.ascontiguousarray(np.broadcast_to(rear_axle_m, np.shape(a_len_m)), f).reshape(-1),
         bool(tangent),
+        np.ascontiguousarray(np.broadcast_to(chord_m, np.shape(a_len_m)), f).reshape(-1),
     )
 
 

@@ -268,8 +268,13 @@ class PredictionPlannerParams:
         agent_heading: what a body turns towards at each step of a predicted path:
             ``"tangent"`` (the default), the path's tangent there (from the step
             before to the step after), or ``"step"``, the direction of the step that
-            reached it, which lags the path by half a step (:func:`_travel_dirs`;
-            ``bench/body_heading_fit.py`` scores both against SUMO's own headings).
+            reached it, which lags the path by half a step, or ``"chord"``, the chord
+            of its path from ``agent_chord_frac`` of its length behind its centre to as
+            far ahead, as a body is aligned whose front and rear both stay on the path
+            (:func:`_travel_dirs`; ``bench/body_heading_fit.py`` scores each against
+            SUMO's own headings). Pedestrians and cyclists: "step" or "tangent".
+        agent_chord_frac: with ``agent_heading="chord"``, half the chord's length as a
+            fraction of the agent's length.
         jerk_up_mps3, jerk_down_mps3: how fast the commanded acceleration may rise
             and fall between steps (and in the candidate profiles).
         max_lat_accel_mps2, max_yaw_rate_radps: curve speed: the ego slows so that
@@ -310,6 +315,7 @@ class PredictionPlannerParams:
     agent_turn_radius_m: float = 4.0
     agent_rear_axle_frac: float = 0.0
     agent_heading: str = "tangent"
+    agent_chord_frac: float = 0.25
     jerk_up_mps3: float = 3.5
     jerk_down_mps3: float = 3.5
     max_lat_accel_mps2: float = 3.0
@@ -336,6 +342,11 @@ class PredictionPlannerParams:
             raise ValueError(
                 f"unknown agent_heading {self.agent_heading!r}; known: {list(AGENT_HEADINGS)}"
             )
+        if not 0.0 < self.agent_chord_frac <= 1.0:
+            raise ValueError(
+                f"agent_chord_frac={self.agent_chord_frac}: expected in (0, 1] (half the"
+                " chord's length as a fraction of the agent's length)"
+            )
         if not 0.0 <= self.agent_rear_axle_frac < 0.5:
             raise ValueError(
                 f"agent_rear_axle_frac={self.agent_rear_axle_frac}: expected in [0, 0.5) (a"
@@ -345,7 +356,7 @@ class PredictionPlannerParams:
 
 BODY_MODELS = ("boxes", "discs")
 """Body models of the prediction-aware planner's risk test (``PredictionPlannerParams.body``)."""
-AGENT_HEADINGS = ("step", "tangent")
+AGENT_HEADINGS = ("step", "tangent", "chord")
 """What an agent's body turns towards along its path (``agent_heading``)."""
 
 #: How a planner drove before a setting of it was recorded in the results: a result that
@@ -421,6 +432,7 @@ def disc_hits(
     turn_radius_m: np.ndarray | float = 0.0,
     rear_axle_m: np.ndarray | float = 0.0,
     tangent: bool = False,
+    chord_m: np.ndarray | float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which candidate profiles conflict with which predicted samples (NumPy
     reference of :func:`envs.fastgeom.disc_hits`).
@@ -443,12 +455,15 @@ def disc_hits(
             rear axle its body turns about (:func:`_travel_dirs`; 0: none), m.
         tangent: a body turns towards its path's tangent, not its last step's
             direction (:func:`_travel_dirs`).
+        chord_m: ``(n,)`` (or one) half the length of the chord of its path that
+            aligns each agent's body (:func:`_travel_dirs`; 0: none), m.
 
     Returns:
         ``(C, n, K)`` bool conflicts at any step, and ``(C, n, K)`` bool conflicts
         whose first step is before ``soon_steps``.
     """
-    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m, rear_axle_m, tangent)  # (n, K, T, 2)
+    # (n, K, T, 2)
+    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m, rear_axle_m, tangent, chord_m)
     a_off = _disc_offsets(a_len_m)  # (n, 3)
     a_disc = (
         fut[..., None, :] + a_off[:, None, None, :, None] * f_dir[..., None, :]
@@ -471,6 +486,7 @@ def _travel_dirs(
     turn_radius_m: np.ndarray | float = 0.0,
     rear_axle_m: np.ndarray | float = 0.0,
     tangent: bool = False,
+    chord_m: np.ndarray | float = 0.0,
 ) -> np.ndarray:
     """``(n, K, T, 2)`` unit headings of the bodies of predicted futures.
 
@@ -493,8 +509,14 @@ def _travel_dirs(
     With ``tangent`` the direction of travel at step t is the path's tangent there, from
     the centre at step t-1 to the one at step t+1 (the last step: from t-1 to t), rather
     than the direction of the step from t-1 to t, which lags the path by half a step;
-    whether the agent barely moves is still judged by that step. The rear axle's
-    direction replaces either.
+    whether the agent barely moves is still judged by that step.
+
+    With ``chord_m = c > 0`` (per agent, or one for all) the direction at step t is the
+    chord of the path from the point ``c`` behind the centre to the point ``c`` ahead of
+    it, by arc length along the centres (behind the centre now: back along ``h0``; past
+    the last step: on along the last step that moved), as a body whose front and rear
+    both stay on the path is aligned (:func:`_chord_dirs`). It replaces the step's
+    direction and the tangent. The rear axle's direction replaces any of them.
     """
     n, k, t = fut.shape[:3]
     start = np.repeat(pos0[:, None, None], k, 1).astype(np.float64)  # (n, K, 1, 2)
@@ -507,6 +529,10 @@ def _travel_dirs(
         ahead = np.concatenate([fut[:, :, 1:], fut[:, :, -1:]], axis=2) - prev[:, :, :-1]
         a_n = np.linalg.norm(ahead, axis=-1, keepdims=True)
         along = np.where(a_n > 1e-9, ahead / np.maximum(a_n, 1e-9), along)
+    c = np.broadcast_to(np.asarray(chord_m, np.float64), (n,))
+    if np.any(c > 0.0):
+        chord, c_ok = _chord_dirs(fut, pos0, h0, c)
+        along = np.where((c_ok & (c[:, None, None] > 0.0))[..., None], chord, along)
     raw = np.where(moving, along, h0[:, None, None])
     r = np.broadcast_to(np.asarray(turn_radius_m, np.float64), (n,))
     d = np.broadcast_to(np.asarray(rear_axle_m, np.float64), (n,))
@@ -535,6 +561,52 @@ def _travel_dirs(
     return out
 
 
+def _chord_dirs(
+    fut: np.ndarray, pos0: np.ndarray, h0: np.ndarray, chord_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(n, K, T, 2)`` unit chords of predicted paths, and ``(n, K, T)`` where they are
+    defined (NumPy reference of the chord in :func:`envs.fastgeom._travel_dirs`).
+
+    The path of a sample is its centre now followed by its centres at every step, with
+    arc lengths ``S`` from the centre now. The chord at step t runs from the point at
+    ``S_t - c`` to the one at ``S_t + c`` (``c = chord_m[i]``), each interpolated on the
+    segment that holds it; before the start the path goes on backwards along ``h0``,
+    after its end along its last segment of non-zero length (``h0`` if none).
+    """
+    n, k, t = fut.shape[:3]
+    q = np.concatenate([np.repeat(pos0[:, None, None], k, 1).astype(np.float64), fut], axis=2)
+    seg = np.diff(q, axis=2)  # (n, K, T, 2)
+    seg_n = np.linalg.norm(seg, axis=-1)  # (n, K, T)
+    s_cum = np.concatenate([np.zeros((n, k, 1)), np.cumsum(seg_n, axis=2)], axis=2)  # (.., T + 1)
+    total = s_cum[..., -1:]  # (n, K, 1)
+    # the last segment that moved: the direction the path goes on in past its end
+    pos = seg_n > 0.0
+    last = t - 1 - np.argmax(pos[..., ::-1], axis=2)  # (n, K)
+    d_last = np.take_along_axis(seg, last[..., None, None], axis=2)[:, :, 0]
+    n_last = np.take_along_axis(seg_n, last[..., None], axis=2)
+    d_last = np.where(pos.any(axis=2)[..., None], d_last / np.maximum(n_last, 1e-300), h0[:, None])
+    c = np.asarray(chord_m, np.float64)[:, None, None]
+
+    def point(s: np.ndarray) -> np.ndarray:  # (n, K, T) arc lengths -> (n, K, T, 2)
+        j = np.minimum((s_cum[:, :, None, 1:] < s[..., None]).sum(-1), t - 1)  # segment
+        s0 = np.take_along_axis(s_cum, j, axis=2)
+        s1 = np.take_along_axis(s_cum, j + 1, axis=2)
+        q0 = np.take_along_axis(q, j[..., None], axis=2)
+        q1 = np.take_along_axis(q, j[..., None] + 1, axis=2)
+        ln = s1 - s0
+        f = np.where(ln > 0.0, (s - s0) / np.where(ln > 0.0, ln, 1.0), 0.0)
+        inside = q0 + f[..., None] * (q1 - q0)
+        back = q[:, :, :1] + s[..., None] * h0[:, None, None]  # s < 0: before the start
+        ahead = q[:, :, -1:] + (s - total)[..., None] * d_last[:, :, None]  # past the end
+        return np.where((s < 0.0)[..., None], back, np.where((s > total)[..., None], ahead, inside))
+
+    centre = s_cum[..., 1:]
+    chord = point(centre + c) - point(centre - c)
+    c_n = np.linalg.norm(chord, axis=-1)
+    ok = c_n > 1e-9
+    return chord / np.maximum(c_n, 1e-9)[..., None], ok
+
+
 def box_hits(
     e_xy: np.ndarray,
     e_dir: np.ndarray,
@@ -550,6 +622,7 @@ def box_hits(
     turn_radius_m: np.ndarray | float = 0.0,
     rear_axle_m: np.ndarray | float = 0.0,
     tangent: bool = False,
+    chord_m: np.ndarray | float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which candidate profiles conflict with which predicted samples, the bodies as
     oriented boxes (NumPy reference of :func:`envs.fastgeom.box_hits`).
@@ -573,11 +646,13 @@ def box_hits(
             rear axle its body turns about (:func:`_travel_dirs`; 0: none), m.
         tangent: a body turns towards its path's tangent, not its last step's
             direction (:func:`_travel_dirs`).
+        chord_m: ``(n,)`` (or one) half the length of the chord of its path that
+            aligns each agent's body (:func:`_travel_dirs`; 0: none), m.
 
     Returns:
         as :func:`disc_hits`.
     """
-    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m, rear_axle_m, tangent)[None]
+    f_dir = _travel_dirs(fut, pos0, h0, turn_radius_m, rear_axle_m, tangent, chord_m)[None]
     a_hl = 0.5 * np.asarray(a_len_m, np.float64)[None, :, None, None]
     a_hw = 0.5 * np.asarray(a_wid_m, np.float64)[None, :, None, None]
     ex, ey = e_xy[:, None, None, :, 0], e_xy[:, None, None, :, 1]  # (C, 1, 1, T)
@@ -948,16 +1023,20 @@ class PredictionAwarePlanner(Planner):
         vulnerable = obs["agents"][sel, _A["vulnerable"]] > 0.5
         turn_r = np.where(vulnerable, 0.0, p.agent_turn_radius_m)  # (n,)
         rear = np.where(vulnerable, 0.0, p.agent_rear_axle_frac * a_len)  # (n,)
-        tangent = p.agent_heading == "tangent"
+        # A chord needs a body with a front and a rear on the path: pedestrians and
+        # cyclists turn towards their path's tangent instead.
+        tangent = p.agent_heading in ("tangent", "chord")
+        frac = p.agent_chord_frac if p.agent_heading == "chord" else 0.0
+        chord = np.where(vulnerable, 0.0, frac * a_len)  # (n,)
         if p.body == "boxes":  # (C, n, K) each; = box_hits, compiled
             hit, hit_soon = fastgeom.box_hits(
                 e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, soon, turn_r,
-                rear, tangent,
+                rear, tangent, chord,
             )  # fmt: skip
         else:  # = disc_hits, compiled
             hit, hit_soon = fastgeom.disc_hits(
                 e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon, turn_r,
-                rear, tangent,
+                rear, tangent, chord,
             )  # fmt: skip
         for h, out in ((hit, risks), (hit_soon, soon_risks)):
             p_agent = np.clip(np.einsum("nk,cnk->cn", w, h.astype(np.float64)), 0.0, 1.0)

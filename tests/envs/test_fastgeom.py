@@ -245,6 +245,7 @@ def test_disc_hits_equal_reference_near_the_limit():
         turn_r = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(2.0, 10.0, n))
         rear = np.where(rng.random(n) < 0.4, 0.0, rng.uniform(0.1, 0.45, n) * a_len)
         tangent = bool(rng.random() < 0.5)
+        chord = np.where(rng.random(n) < 0.5, 0.0, rng.uniform(0.1, 0.5, n) * a_len)
         args = (
             e_xy,
             e_dir,
@@ -260,6 +261,7 @@ def test_disc_hits_equal_reference_near_the_limit():
             turn_r,
             rear,
             tangent,
+            chord,
         )
         got, want = fastgeom.disc_hits(*args), disc_hits(*args)
         np.testing.assert_array_equal(got[0], want[0])
@@ -294,6 +296,7 @@ def test_box_hits_and_gaps_equal_reference_near_the_limit():
         turn_r = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(2.0, 10.0, n))
         rear = np.where(rng.random(n) < 0.4, 0.0, rng.uniform(0.1, 0.45, n) * a_len)
         tangent = bool(rng.random() < 0.5)
+        chord = np.where(rng.random(n) < 0.5, 0.0, rng.uniform(0.1, 0.5, n) * a_len)
         args = (
             e_xy,
             e_dir,
@@ -309,6 +312,7 @@ def test_box_hits_and_gaps_equal_reference_near_the_limit():
             turn_r,
             rear,
             tangent,
+            chord,
         )
         got, want = fastgeom.box_hits(*args), box_hits(*args)
         np.testing.assert_array_equal(got[0], want[0])
@@ -447,7 +451,9 @@ def test_turn_radius_bounds_how_fast_a_body_turns(impl):
         if impl == "reference":
             return _travel_dirs(fut, pos0, h0, r)
         out = np.empty((fut.shape[2], 2))
-        fastgeom._travel_dirs(fut, pos0, h0, np.array([float(r)]), np.zeros(1), False, 0, 0, out)
+        fastgeom._travel_dirs(
+            fut, pos0, h0, np.array([float(r)]), np.zeros(1), False, np.zeros(1), 0, 0, out
+        )
         return out[None, None]
 
     rad, step = 6.0, 0.45
@@ -497,7 +503,7 @@ def _dirs(impl, fut, pos0, h0, r, d):
         return _travel_dirs(fut, pos0, h0, r, d)[0, 0]
     out = np.empty((fut.shape[2], 2))
     fastgeom._travel_dirs(
-        fut, pos0, h0, np.array([float(r)]), np.array([float(d)]), False, 0, 0, out
+        fut, pos0, h0, np.array([float(r)]), np.array([float(d)]), False, np.zeros(1), 0, 0, out
     )
     return out
 
@@ -619,7 +625,9 @@ def test_a_tangent_heading_does_not_lag_a_circle(impl):
         if impl == "reference":
             return _travel_dirs(fut, pos0, h0, 0.0, 0.0, tangent)[0, 0]
         out = np.empty((n, 2))
-        fastgeom._travel_dirs(fut, pos0, h0, np.zeros(1), np.zeros(1), tangent, 0, 0, out)
+        fastgeom._travel_dirs(
+            fut, pos0, h0, np.zeros(1), np.zeros(1), tangent, np.zeros(1), 0, 0, out
+        )
         return out
 
     want = np.stack([np.cos(ang[1:]), np.sin(ang[1:])], -1)  # the tangent at each point
@@ -630,8 +638,86 @@ def test_a_tangent_heading_does_not_lag_a_circle(impl):
     np.testing.assert_allclose(tang[:-1], 0.0, atol=1e-6)  # the last step has no step after
 
 
+def _chord_compiled(fut, pos0, h0, r, d, tangent, c):
+    n, k, t = fut.shape[:3]
+    out = np.empty((n, k, t, 2))
+    for i in range(n):
+        for j in range(k):
+            fastgeom._travel_dirs(fut, pos0, h0, r, d, tangent, c, i, j, out[i, j])
+    return out
+
+
+def test_chord_headings_equal_reference():
+    """The compiled chord equals the NumPy reference, on random paths with standing
+    spells, repeated points and chords longer than the path: to the bit on its own or
+    with the tangent, and to rounding with a turn radius or a rear axle (whose rotation
+    goes through NumPy's and libm's trigonometry)."""
+    from envs.planners import _travel_dirs
+
+    rng = np.random.default_rng(21)
+    for trial in range(200):
+        n, k, t = int(rng.integers(1, 5)), int(rng.integers(1, 4)), int(rng.integers(1, 26))
+        steps = rng.normal(0.0, 1.0, (n, k, t, 2)) * rng.uniform(0.0, 1.5, (n, k, t, 1))
+        steps[rng.random((n, k, t)) < 0.2] = 0.0  # standing, repeated points
+        pos0 = rng.normal(0.0, 5.0, (n, 2))
+        fut = pos0[:, None, None] + np.cumsum(steps, axis=2)
+        h = rng.uniform(-math.pi, math.pi, n)
+        h0 = np.stack([np.cos(h), np.sin(h)], -1)
+        r = np.where(rng.random(n) < 0.5, 0.0, rng.uniform(2.0, 10.0, n))
+        d = np.where(rng.random(n) < 0.7, 0.0, rng.uniform(0.5, 3.0, n))
+        c = np.where(rng.random(n) < 0.2, 0.0, rng.uniform(0.1, 8.0, n))
+        tangent = bool(rng.random() < 0.5)
+        z = np.zeros(n)
+        want = _travel_dirs(fut, pos0, h0, z, z, tangent, c)
+        got = _chord_compiled(fut, pos0, h0, z, z, tangent, c)
+        np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}")
+        want = _travel_dirs(fut, pos0, h0, r, d, tangent, c)
+        got = _chord_compiled(fut, pos0, h0, r, d, tangent, c)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12, err_msg=f"trial {trial}")
+
+
+@pytest.mark.parametrize("impl", ["reference", "compiled"])
+def test_a_chord_of_a_circle_is_its_tangent_and_straightens_a_turn_early(impl):
+    """On a circle the chord between the points at equal arc length either side is the
+    tangent at the middle; where a straight road turns into a bend, a body whose chord
+    reaches into the bend has already started to turn (a front axle on the path turns
+    before the centre does), and the step heading has not."""
+    from envs.planners import _travel_dirs
+
+    def dirs(fut, pos0, h0, c):
+        if impl == "reference":
+            return _travel_dirs(fut, pos0, h0, 0.0, 0.0, False, c)[0, 0]
+        z = np.zeros(1)
+        return _chord_compiled(fut, pos0, h0, z, z, False, np.array([float(c)]))[0, 0]
+
+    rho, n = 10.0, 25
+    ang = np.linspace(0.0, 1.2, n + 1)
+    pts = rho * np.stack([np.sin(ang), 1.0 - np.cos(ang)], -1)
+    fut, pos0, h0 = pts[None, None, 1:], pts[:1], np.array([[1.0, 0.0]])
+    chord = dirs(fut, pos0, h0, 1.0)  # 1 m either side: inside the path from step 2 on
+    want = np.stack([np.cos(ang[1:]), np.sin(ang[1:])], -1)
+    inside = rho * ang[1:] >= 1.0
+    inside &= rho * (ang[-1] - ang[1:]) >= 1.0
+    assert inside.sum() > 15
+    np.testing.assert_allclose(chord[inside], want[inside], atol=1e-9)
+
+    # straight along +x for 10 m, then a left bend of 10 m radius
+    s = np.arange(1, 31) * 0.6
+    x = np.where(s <= 10.0, s, 10.0 + rho * np.sin((s - 10.0) / rho))
+    y = np.where(s <= 10.0, 0.0, rho * (1.0 - np.cos((s - 10.0) / rho)))
+    fut = np.stack([x, y], -1)[None, None]
+    pos0 = np.zeros((1, 2))
+    before_bend = (s > 9.0) & (s < 10.0)  # still on the straight
+    yaw_chord = np.arctan2(*dirs(fut, pos0, h0, 2.0)[:, ::-1].T)
+    yaw_step = np.arctan2(*dirs(fut, pos0, h0, 0.0)[:, ::-1].T)
+    assert (yaw_chord[before_bend] > 0.01).all()
+    np.testing.assert_allclose(yaw_step[before_bend], 0.0, atol=1e-12)
+
+
 def test_agent_heading_must_be_known():
     from envs.planners import PredictionPlannerParams
 
     with pytest.raises(ValueError, match="agent_heading"):
-        PredictionPlannerParams(agent_heading="chord")
+        PredictionPlannerParams(agent_heading="rear")
+    with pytest.raises(ValueError, match="agent_chord_frac"):
+        PredictionPlannerParams(agent_heading="chord", agent_chord_frac=0.0)

@@ -9,6 +9,7 @@ import pytest
 
 from envs.observations import AGENT_FEATURES, EGO_FEATURES
 from envs.planners import (
+    AGENT_HEADINGS,
     IdmParams,
     IdmPlanner,
     PredictionAwarePlanner,
@@ -90,6 +91,20 @@ def test_prediction_planner_brakes_for_predicted_crossing_car_blind_does_not():
     fresh = PredictionAwarePlanner()
     step = fresh.params.jerk_up_mps3 * fresh.params.dt_s
     assert fresh.act(_with_pred(obs, {0: away}))[0] == pytest.approx(min(blind, step))
+
+
+@pytest.mark.parametrize("heading", AGENT_HEADINGS)
+def test_every_agent_heading_brakes_for_a_crossing_car_and_not_for_one_turning_away(heading):
+    obs = _obs(agents=[(22.0, -22.0, 0.0, 10.0)])
+    params = PredictionPlannerParams(agent_heading=heading)
+    crossing = np.stack([_line(22.0, -22.0, 0.0, 10.0)] * K)
+    aware = PredictionAwarePlanner(params)
+    assert aware.act(_with_pred(obs, {0: crossing}))[0] < 0.0
+    assert aware.last_risks[2.0] == 1.0 and aware.last_risks[-4.0] == 0.0
+    away = np.stack([_line(22.0, -22.0, 10.0, 0.0)] * K)
+    fresh = PredictionAwarePlanner(params)
+    assert fresh.act(_with_pred(obs, {0: away}))[0] > 0.0
+    assert max(fresh.last_risks.values()) == 0.0
 
 
 def test_prediction_planner_weighs_samples():
