@@ -2,6 +2,7 @@
 
     python bench/body_heading_fit.py [--scenarios urban-4way-signal,priority-4way]
         [--seconds 500] [--seeds 0,1,2,3] [--json bench/results/body_heading_fit.json]
+        [--plot docs/img/body_heading_fit.png]
 
 The prediction-aware planner turns each agent's box along a predicted path of its
 centre (:func:`envs.planners._travel_dirs`): towards each step's direction of travel,
@@ -88,7 +89,8 @@ SETTINGS = tuple((_label(*s), *s[1:]) for s in _SETTINGS)
 
 def record(scenario: str, seconds: float, seed: int) -> tuple[dict, dict]:
     """SUMO's traffic at 10 Hz: per vehicle ``(steps, xy (n, 2), yaw (n,), speed (n,))``
-    (rows in time order; gaps where it was absent) and ``id -> (length, vulnerable)``."""
+    (rows in time order; gaps where it was absent) and ``id -> (length, vulnerable,
+    width)``."""
     from envs.scenario_source import resolve_scenario
     from envs.traffic import VULNERABLE
     from sim.runner import SumoSimulation
@@ -99,11 +101,11 @@ def record(scenario: str, seconds: float, seed: int) -> tuple[dict, dict]:
     with SumoSimulation(files.sumocfg, seed=seed, extra_args=("--end", "1e7")) as sim:
         sim.fast_forward(60.0)
         for st in sim.known_agents().values():
-            static[st.agent_id] = (st.size_m[0], st.agent_class in VULNERABLE)
+            static[st.agent_id] = (st.size_m[0], st.agent_class in VULNERABLE, st.size_m[1])
         for step in range(int(round(seconds * 10))):
             f = sim.step()
             for st in f.departed:
-                static[st.agent_id] = (st.size_m[0], st.agent_class in VULNERABLE)
+                static[st.agent_id] = (st.size_m[0], st.agent_class in VULNERABLE, st.size_m[1])
             for i, vid in enumerate(f.ids):
                 tracks.setdefault(vid, []).append(
                     (step, f.xyz_m[i, 0], f.xyz_m[i, 1], f.yaw_rad[i], f.speed_mps[i])
@@ -117,10 +119,12 @@ def record(scenario: str, seconds: float, seed: int) -> tuple[dict, dict]:
 
 def windows(tracks: dict, static: dict) -> dict[str, np.ndarray]:
     """Every scored window: centre now ``pos0 (n, 2)``, heading now ``yaw0 (n,)``, true
-    centres ``fut (n, T, 2)`` and headings ``yaw (n, T)`` after it, ``length (n,)``."""
-    cols: dict[str, list] = {k: [] for k in ("pos0", "yaw0", "fut", "yaw", "length")}
+    centres ``fut (n, T, 2)`` and headings ``yaw (n, T)`` after it, ``length (n,)`` and
+    ``width (n,)``."""
+    keys = ("pos0", "yaw0", "fut", "yaw", "length", "width")
+    cols: dict[str, list] = {k: [] for k in keys}
     for vid, (steps, xy, yaw, speed) in tracks.items():
-        length, vulnerable = static.get(vid, (0.0, True))
+        length, vulnerable, width = static.get(vid, (0.0, True, 0.0))
         if vulnerable or length <= 0.0:
             continue
         for s in range(0, len(steps) - HORIZON, EVERY):
@@ -131,6 +135,7 @@ def windows(tracks: dict, static: dict) -> dict[str, np.ndarray]:
             cols["fut"].append(xy[s + 1 : s + 1 + HORIZON])
             cols["yaw"].append(yaw[s + 1 : s + 1 + HORIZON])
             cols["length"].append(length)
+            cols["width"].append(width)
     return {k: np.array(v, np.float64) for k, v in cols.items()}
 
 
@@ -164,12 +169,87 @@ def end_errors(w: dict[str, np.ndarray], headings: np.ndarray) -> np.ndarray:
     return (0.5 * w["length"][:, None] * np.abs(np.sin(err))).max(axis=1)
 
 
+PLOTTED = (
+    ("each step's direction", "step", "tab:red"),
+    ("the path's tangent (the default)", "tangent", "tab:blue"),
+    ("the chord of +-L/4", "chord", "tab:green"),
+)
+"""Body headings drawn by :func:`plot` (label, ``agent_heading``, colour), each with the
+default turn radius."""
+
+
+def plot(w: dict[str, np.ndarray], groups: dict[str, np.ndarray], png: str) -> None:
+    """One typical window of each turning group: the one whose chord error is nearest the
+    group's median chord error. SUMO's bodies (gray) and each model's outlines after
+    0.5 s, 1.5 s and the whole window, along the true centres (black)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from scenarios.atomic import atomic_write_bytes
+
+    names = [g for g in ("cars, turning", "long vehicles, turning") if groups[g].any()]
+    if not names:
+        return
+    err = {h: end_errors(w, model_headings(w, _R, 0.0, h, 0.25)) for _, h, _ in PLOTTED}
+    heads = {h: model_headings(w, _R, 0.0, h, 0.25) for _, h, _ in PLOTTED}
+    fig, axes = plt.subplots(1, len(names), figsize=(6.0 * len(names), 5.5), squeeze=False)
+
+    def box(ax, c, yaw, length, width, **kw):
+        u = np.array([math.cos(yaw), math.sin(yaw)])
+        v = np.array([-u[1], u[0]])
+        pts = [c + sl * 0.5 * length * u + sw * 0.5 * width * v
+               for sl, sw in ((1, 1), (1, -1), (-1, -1), (-1, 1), (1, 1))]  # fmt: skip
+        pts = np.array(pts)
+        if kw.pop("fill", False):
+            ax.fill(pts[:, 0], pts[:, 1], **kw)
+        else:
+            ax.plot(pts[:, 0], pts[:, 1], **kw)
+
+    for ax, g in zip(axes[0], names, strict=True):
+        idx = np.flatnonzero(groups[g])
+        e = err["chord"][idx]
+        i = int(idx[np.argmin(np.abs(e - np.median(e)))])
+        length, width = w["length"][i], max(w["width"][i], 1.0)
+        path = np.vstack([w["pos0"][i][None], w["fut"][i]])
+        for t in (4, HORIZON // 2 + 1, HORIZON - 1):
+            box(ax, w["fut"][i][t], w["yaw"][i][t], length, width, fill=True, color="0.85")
+            for _, h, colour in PLOTTED:
+                box(ax, w["fut"][i][t], heads[h][i][t], length, width, color=colour, lw=1.4)
+        ax.plot(path[:, 0], path[:, 1], "k-", lw=1.0)
+        ax.set_aspect("equal")
+        ax.set_title(
+            f"{g}: a {length:.1f} m vehicle; its largest body-end error (m): "
+            + ", ".join(f"{h} {err[h][i]:.2f}" for _, h, _ in PLOTTED),
+            fontsize=8,
+        )
+        ax.set_xticks([])
+        ax.set_yticks([])
+    handles = [plt.Rectangle((0, 0), 1, 1, color="0.85", label="SUMO's body")]
+    handles += [plt.Line2D([], [], color=c, label=f"towards {lab}") for lab, _, c in PLOTTED]
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
+    fig.suptitle(
+        f"Body headings along SUMO's true centres (black) after 0.5 s, 1.5 s and {HORIZON / 10:g} s,"
+        f" turn radius {_R:g} m",
+        fontsize=10,
+    )
+    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write_bytes(png, buf.getvalue())
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenarios", default="urban-4way-signal,priority-4way")
     ap.add_argument("--seconds", type=float, default=500.0)
     ap.add_argument("--seeds", default="0,1,2,3", help="SUMO seeds, one recording each.")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--plot", default=None, help="PNG: a typical turning car and long vehicle.")
     args = ap.parse_args(argv)
     if args.seconds < HORIZON / 10.0:
         ap.error(f"--seconds must be at least {HORIZON / 10.0:g} (one window)")
@@ -223,6 +303,8 @@ def main(argv: list[str] | None = None) -> int:
             ),
             flush=True,
         )
+    if args.plot:
+        plot(w, groups, args.plot)
     if args.json:
         setup = {
             "scenarios": scenarios,
