@@ -878,6 +878,11 @@ PLANNER_PICKS = {
         '`agent_heading="step"` (the default then)',
         '`agent_heading="tangent"` (bodies turn towards their path\'s tangent)',
     ),
+    "chord": (
+        '`agent_heading="tangent"` (the default)',
+        '`agent_heading="chord"` (vehicles face the chord of their path from L/4 behind to'
+        " L/4 ahead)",
+    ),
 }
 """``closed_loop_<key>_pick`` (DROGON's predictions) and ``closed_loop_<key>_pick_cv``
 (Const-Vel's): ``drogon-sim compare`` of two settings of the prediction-aware planner on
