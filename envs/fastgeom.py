@@ -434,21 +434,7 @@ def _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, chord, i, k, out):  # pra
 
 @numba.njit(cache=True)
 def _disc_hits(
-    e_xy,
-    e_dir,
-    e_len,
-    e_r,
-    fut,
-    pos0,
-    h0,
-    a_len,
-    a_r,
-    margin,
-    soon,
-    turn_r,
-    rear,
-    tangent,
-    chord,
+    e_xy, e_dir, e_len, e_r, fut, pos0, h0, a_len, a_r, margin, soon, turn_r, rear, tangent, chord
 ):  # pragma: no cover
     c_n, t_n = e_xy.shape[0], e_xy.shape[1]
     n, k_n = fut.shape[0], fut.shape[1]
@@ -585,21 +571,7 @@ def _box_gap2(ax, ay, aux, auy, ahl, ahw, bx, by, bux, buy, bhl, bhw):  # pragma
 
 @numba.njit(cache=True)
 def _box_hits(
-    e_xy,
-    e_dir,
-    e_hl,
-    e_hw,
-    fut,
-    pos0,
-    h0,
-    a_hl,
-    a_hw,
-    margin,
-    soon,
-    turn_r,
-    rear,
-    tangent,
-    chord,
+    e_xy, e_dir, e_hl, e_hw, fut, pos0, h0, a_hl, a_hw, margin, soon, turn_r, rear, tangent, chord
 ):  # pragma: no cover - compiled
     c_n, t_n = e_xy.shape[0], e_xy.shape[1]
     n, k_n = fut.shape[0], fut.shape[1]
