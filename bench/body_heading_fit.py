@@ -27,6 +27,7 @@ length behind its centre to as far ahead (a body whose front and rear stay on th
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import math
 import os
@@ -192,8 +193,8 @@ def plot(w: dict[str, np.ndarray], groups: dict[str, np.ndarray], png: str) -> N
     names = [g for g in ("cars, turning", "long vehicles, turning") if groups[g].any()]
     if not names:
         return
-    err = {h: end_errors(w, model_headings(w, _R, 0.0, h, 0.25)) for _, h, _ in PLOTTED}
     heads = {h: model_headings(w, _R, 0.0, h, 0.25) for _, h, _ in PLOTTED}
+    err = {h: end_errors(w, y) for h, y in heads.items()}
     fig, axes = plt.subplots(1, len(names), figsize=(6.0 * len(names), 5.5), squeeze=False)
 
     def box(ax, c, yaw, length, width, **kw):
@@ -235,8 +236,6 @@ def plot(w: dict[str, np.ndarray], groups: dict[str, np.ndarray], png: str) -> N
         fontsize=10,
     )
     fig.tight_layout(rect=(0, 0.06, 1, 0.95))
-    import io
-
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)

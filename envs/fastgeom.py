@@ -356,7 +356,9 @@ def _path_point(q, s_cum, s, hx, hy, lx, ly):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, inline="always")
-def _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, chord, i, k, out):  # pragma: no cover
+def _travel_dirs(
+    fut, pos0, h0, turn_r, rear, tangent, chord, i, k, out, q, s_cum
+):  # pragma: no cover - compiled
     """``out[t]``: the unit heading of agent i's body at step t of its sample k
     (:func:`envs.planners._travel_dirs`): with ``turn_r[i]`` and ``rear[i]`` 0 its
     direction of travel from step t-1 (its centre now for t = 0) to step t, its heading
@@ -367,16 +369,15 @@ def _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, chord, i, k, out):  # pra
     then lies ``d`` behind that centre along the heading; with ``tangent`` the direction
     of travel at step t is the one from step t-1 to step t+1 (the last step: to t);
     with ``chord[i] = c > 0`` it is the chord of the path from ``c`` behind the centre
-    to ``c`` ahead of it (before the rear axle's)."""
+    to ``c`` ahead of it (before the rear axle's). ``q`` (``(T + 1, 2)``) and ``s_cum``
+    (``(T + 1,)``) are the caller's scratch for the path and its arc lengths."""
     t_n = fut.shape[2]
     px, py = pos0[i, 0], pos0[i, 1]
     hx, hy = h0[i, 0], h0[i, 1]
     r, d, c = turn_r[i], rear[i], chord[i]
+    lx, ly = hx, hy  # the direction the path goes on in past its end
     if c > 0.0:  # the path (the centre now, then every step) and its arc lengths
-        q = np.empty((t_n + 1, 2))
-        s_cum = np.empty(t_n + 1)
         q[0, 0], q[0, 1], s_cum[0] = px, py, 0.0
-        lx, ly = hx, hy  # the direction the path goes on in past its end
         for t in range(t_n):
             q[t + 1, 0], q[t + 1, 1] = fut[i, k, t, 0], fut[i, k, t, 1]
             sx, sy = q[t + 1, 0] - q[t, 0], q[t + 1, 1] - q[t, 1]
@@ -384,10 +385,6 @@ def _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, chord, i, k, out):  # pra
             s_cum[t + 1] = s_cum[t] + sn
             if sn > 0.0:
                 lx, ly = sx / sn, sy / sn
-    else:
-        q = np.empty((1, 2))
-        s_cum = np.empty(1)
-        lx, ly = hx, hy
     follow = r > 0.0 or d > 0.0
     rx, ry = px - d * hx, py - d * hy
     for t in range(fut.shape[2]):
@@ -450,6 +447,7 @@ def _disc_hits(
                 e_disc[c, t, je, 1] = e_xy[c, t, 1] + off * e_dir[c, t, 1]
     a_disc = np.empty((t_n, 3, 2))
     a_dir = np.empty((t_n, 2))
+    q, s_cum = np.empty((t_n + 1, 2)), np.empty(t_n + 1)  # scratch of _travel_dirs
     for i in range(n):
         lim = (a_r[i] + e_r + margin[i]) ** 2
         # Disc centres lie within L/3 of their body's centre (directions of unit length,
@@ -459,7 +457,7 @@ def _disc_hits(
         reach2 = reach * reach
         for k in range(k_n):
             # the agent's three discs along its direction of travel at every step
-            _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, chord, i, k, a_dir)
+            _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, chord, i, k, a_dir, q, s_cum)
             for t in range(t_n):
                 fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]
                 for j in range(3):
@@ -578,6 +576,7 @@ def _box_hits(
     hit = np.zeros((c_n, n, k_n), np.bool_)
     hit_soon = np.zeros((c_n, n, k_n), np.bool_)
     a_dir = np.empty((t_n, 2))
+    q, s_cum = np.empty((t_n + 1, 2)), np.empty(t_n + 1)  # scratch of _travel_dirs
     e_diag = math.hypot(e_hl, e_hw)
     for i in range(n):
         lim = margin[i] * margin[i]
@@ -587,7 +586,7 @@ def _box_hits(
         reach2 = reach * reach
         for k in range(k_n):
             # the agent's heading at every step
-            _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, chord, i, k, a_dir)
+            _travel_dirs(fut, pos0, h0, turn_r, rear, tangent, chord, i, k, a_dir, q, s_cum)
             for c in range(c_n):
                 for t in range(t_n):
                     fx, fy = fut[i, k, t, 0], fut[i, k, t, 1]

@@ -272,7 +272,8 @@ class PredictionPlannerParams:
             of its path from ``agent_chord_frac`` of its length behind its centre to as
             far ahead, as a body is aligned whose front and rear both stay on the path
             (:func:`_travel_dirs`; ``bench/body_heading_fit.py`` scores each against
-            SUMO's own headings). Pedestrians and cyclists: "step" or "tangent".
+            SUMO's own headings). Pedestrians and cyclists have no chord: under
+            ``"chord"`` they turn towards the tangent.
         agent_chord_frac: with ``agent_heading="chord"``, half the chord's length as a
             fraction of the agent's length.
         jerk_up_mps3, jerk_down_mps3: how fast the commanded acceleration may rise
@@ -1026,8 +1027,11 @@ class PredictionAwarePlanner(Planner):
         # A chord needs a body with a front and a rear on the path: pedestrians and
         # cyclists turn towards their path's tangent instead.
         tangent = p.agent_heading in ("tangent", "chord")
-        frac = p.agent_chord_frac if p.agent_heading == "chord" else 0.0
-        chord = np.where(vulnerable, 0.0, frac * a_len)  # (n,)
+        chord = (
+            np.where(vulnerable, 0.0, p.agent_chord_frac * a_len)  # (n,)
+            if p.agent_heading == "chord"
+            else 0.0
+        )
         if p.body == "boxes":  # (C, n, K) each; = box_hits, compiled
             hit, hit_soon = fastgeom.box_hits(
                 e_xy, e_dir, e_len, e_wid, fut, pos0, h0, a_len, a_wid, margin, soon, turn_r,

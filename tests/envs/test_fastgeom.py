@@ -452,7 +452,17 @@ def test_turn_radius_bounds_how_fast_a_body_turns(impl):
             return _travel_dirs(fut, pos0, h0, r)
         out = np.empty((fut.shape[2], 2))
         fastgeom._travel_dirs(
-            fut, pos0, h0, np.array([float(r)]), np.zeros(1), False, np.zeros(1), 0, 0, out
+            fut,
+            pos0,
+            h0,
+            np.array([float(r)]),
+            np.zeros(1),
+            False,
+            np.zeros(1),
+            0,
+            0,
+            out,
+            *_scratch(fut),
         )
         return out[None, None]
 
@@ -503,7 +513,17 @@ def _dirs(impl, fut, pos0, h0, r, d):
         return _travel_dirs(fut, pos0, h0, r, d)[0, 0]
     out = np.empty((fut.shape[2], 2))
     fastgeom._travel_dirs(
-        fut, pos0, h0, np.array([float(r)]), np.array([float(d)]), False, np.zeros(1), 0, 0, out
+        fut,
+        pos0,
+        h0,
+        np.array([float(r)]),
+        np.array([float(d)]),
+        False,
+        np.zeros(1),
+        0,
+        0,
+        out,
+        *_scratch(fut),
     )
     return out
 
@@ -626,7 +646,7 @@ def test_a_tangent_heading_does_not_lag_a_circle(impl):
             return _travel_dirs(fut, pos0, h0, 0.0, 0.0, tangent)[0, 0]
         out = np.empty((n, 2))
         fastgeom._travel_dirs(
-            fut, pos0, h0, np.zeros(1), np.zeros(1), tangent, np.zeros(1), 0, 0, out
+            fut, pos0, h0, np.zeros(1), np.zeros(1), tangent, np.zeros(1), 0, 0, out, *_scratch(fut)
         )
         return out
 
@@ -638,12 +658,17 @@ def test_a_tangent_heading_does_not_lag_a_circle(impl):
     np.testing.assert_allclose(tang[:-1], 0.0, atol=1e-6)  # the last step has no step after
 
 
+def _scratch(fut):
+    """The path scratch arrays the compiled ``_travel_dirs`` takes from its caller."""
+    return np.empty((fut.shape[2] + 1, 2)), np.empty(fut.shape[2] + 1)
+
+
 def _chord_compiled(fut, pos0, h0, r, d, tangent, c):
     n, k, t = fut.shape[:3]
     out = np.empty((n, k, t, 2))
     for i in range(n):
         for j in range(k):
-            fastgeom._travel_dirs(fut, pos0, h0, r, d, tangent, c, i, j, out[i, j])
+            fastgeom._travel_dirs(fut, pos0, h0, r, d, tangent, c, i, j, out[i, j], *_scratch(fut))
     return out
 
 
