@@ -774,13 +774,16 @@ def closed_loop_standing() -> str:
     predicts them, and with their drifting samples stilled, at latent scale 1 (the setting
     they were compared at), beside the default (the suite's row) and Const-Vel; the same
     episodes and settings."""
+    from envs.suite import settings_differences
+
     suite = load("closed_loop_suite.json")
     keys = ("episodes", "seed", "replan_hz", "num_samples", "horizon_steps", "env", "scenarios")
     ps = suite["config"]["planner_settings"]["prediction"]
     for f, standing in zip(STANDING_RUNS, ("const-vel", "model", "snap"), strict=True):
         other = load(f)
         same = all(suite["config"][k] == other["config"][k] for k in keys)
-        if not same or ps != other["config"]["planner_settings"]["prediction"]:
+        drove_with = other["config"]["planner_settings"]["prediction"]
+        if not same or settings_differences("prediction", ps, drove_with):
             raise ValueError(f"{f} ran other episodes or settings than the suite")
         drove = other["config"].get("predictor_settings", {}).get("drogon")
         label = (1.0, "model", standing, "model")  # what the row's label says it drove with

@@ -1,18 +1,26 @@
-"""The oracle predictor: SUMO's own futures, by looking ahead and coming back.
+"""The oracle predictor: SUMO's own futures, looked ahead in a shadow simulation.
 
-At each prediction the oracle saves the simulation state
-(:meth:`sim.runner.SumoSimulation.save_state`), steps SUMO ``T`` times while the
-ego **keeps its current speed**, records where the asked-for agents go, then
-restores the state and the runner's bookkeeping. Its K samples are copies of
-that one future (weights 1/K); its intention is one-hot on the zone (relative to
-the ego) each agent occupies at the horizon.
+At each prediction the oracle saves the simulation's state
+(:meth:`sim.runner.SumoSimulation.save_state`), and a second SUMO in a process of its
+own (:class:`sim.shadow.ShadowSimulation`) loads it and steps ``T`` times while the
+ego **keeps its current speed**, recording where the asked-for agents go. The
+simulation the ego drives in is never rewound: a look-ahead that loads a state back
+into it loses traffic (SUMO does not restore the flow vehicles that departed during
+the look-ahead, nor the pedestrians of person flows), and the oracle's episodes then
+ran in thinner traffic, without pedestrians, unlike every other predictor's. Its K
+samples are copies of that one future (weights 1/K); its intention is one-hot on the
+zone (relative to the ego) each agent occupies at the horizon. An agent the shadow
+does not see at the first step (one that ``loadState`` does not restore: in the
+presets, every pedestrian) gets Const-Vel's future. The shadow starts afresh with the
+simulation's seed at each episode, so an episode's look-aheads do not depend on the
+episodes before it.
 
-Exactness: the future is exactly what SUMO then does when the ego really keeps
-its speed and the drivers are deterministic (``sigma = 0``). SUMO does not bring
-its random-number streams back on ``loadState`` exactly (its per-lane generators
-are re-drawn), so with driver imperfection (``sigma > 0``) the oracle's future is
-one draw of SUMO's futures: in the presets the gap to the real continuation is a
-few centimetres to a few decimetres over 4 s.
+Exactness: the future is what SUMO then does when the ego really keeps its speed,
+the drivers are deterministic (``sigma = 0``) and no agent departs during the
+look-ahead. SUMO does not bring its random-number streams back on ``loadState``, so
+with driver imperfection (``sigma > 0``) the oracle's future is one draw of SUMO's
+futures: in the presets the gap to the real continuation is a few centimetres to a
+few decimetres over 4 s.
 """
 
 from __future__ import annotations
@@ -25,8 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from envs.ego import EGO_ID, LANE_STRATEGIC_ONLY
-from envs.prediction import WorldPrediction
+from envs.prediction import WorldPrediction, const_vel_prediction
 from sim.conventions import NUM_ZONES
+from sim.shadow import ShadowSimulation
 
 _STATE_DIR: Path | None = None
 
@@ -47,39 +56,45 @@ class OraclePredictor:
 
     def __init__(self) -> None:
         self.calls = 0
+        self.lost = 0  # agents given Const-Vel's future, over all calls
+        self._shadow: ShadowSimulation | None = None
+        self._episode = None  # the env's episode of the last look-ahead
+
+    def close(self) -> None:
+        """End the shadow simulation's process (idempotent; the next prediction starts
+        another)."""
+        shadow, self._shadow, self._episode = self._shadow, None, None
+        if shadow is not None:
+            shadow.close()
+
+    def _shadow_of(self, sim) -> ShadowSimulation:
+        if self._shadow is None or not self._shadow.matches(sim):
+            self.close()
+            self._shadow = ShadowSimulation.like(sim)
+        return self._shadow
 
     def predict(self, env, agent_ids, num_samples: int, horizon_steps: int) -> WorldPrediction:
         ids = tuple(agent_ids)
         sim = env.sim
         t0 = sim.time_s
         n, steps = len(ids), horizon_steps
-        xy = np.zeros((n, steps, 2), np.float32)
-        seen = np.zeros((n, steps), bool)
         if n == 0:
             return WorldPrediction.empty(ids, num_samples, steps, t0)
-        row = {v: i for i, v in enumerate(ids)}
         path = _state_dir() / "state.xml"
-        book = sim.bookkeeping()
         sim.save_state(path)
-        speed = float(env.ego.state.speed_mps)
-        try:
-            for t in range(steps):
-                try:
-                    sim.set_speed(EGO_ID, speed)
-                except Exception:  # noqa: BLE001 - the ego may have left during the look-ahead
-                    pass
-                f = sim.step()
-                for k, vid in enumerate(f.ids):
-                    i = row.get(vid)
-                    if i is not None:
-                        xy[i, t] = f.xyz_m[k, :2]
-                        seen[i, t] = True
-        finally:
-            sim.restore_bookkeeping(book)
-            sim.load_state(path)
-            if EGO_ID in sim.api.vehicle.getIDList():
-                sim.set_ego_manual(EGO_ID)
-                sim.api.vehicle.setLaneChangeMode(EGO_ID, LANE_STRATEGIC_ONLY)
+        shadow = self._shadow_of(sim)
+        episode = getattr(env, "episode", None)
+        fresh = self._episode is None or episode is not self._episode
+        self._episode = episode  # the shadow starts afresh once per episode
+        xy, seen = shadow.look_ahead(
+            path,
+            ids,
+            steps,
+            ego_id=EGO_ID,
+            ego_speed_mps=float(env.ego.state.speed_mps),
+            ego_lane_change_mode=LANE_STRATEGIC_ONLY,
+            restart_seed=sim.seed if fresh else None,
+        )
         self.calls += 1
         # Hold the last seen position after an agent left the network.
         for i in range(n):
@@ -101,6 +116,13 @@ class OraclePredictor:
                 intention[i] = 0.0
                 intention[i, rel[i]] = 1.0
         traj = np.repeat(xy[:, None], num_samples, axis=1)
+        lost = ~valid
+        if lost.any():  # not in the state SUMO loaded: Const-Vel's future
+            cv = const_vel_prediction(env, ids, num_samples, steps)
+            lost &= cv.valid
+            traj[lost], intention[lost] = cv.xy_m[lost], cv.intention[lost]
+            valid = valid | lost
+        self.lost += int(lost.sum())
         return WorldPrediction(
             ids,
             traj,

@@ -593,6 +593,19 @@ def _unrecorded_planner_settings(name: str) -> dict:
     return _as_stored({**factory.settings(), **SETTINGS_BEFORE_RECORDED.get(name, {})})
 
 
+def settings_differences(name: str, a: dict, b: dict) -> list[tuple[str, object, object]]:
+    """``(setting, a's value, b's value)`` for every setting of planner ``name`` that two
+    stored results drove with differently; a setting one of them lacks (it was run before
+    the setting existed) is at the value the planner drove with then
+    (:func:`_unrecorded_planner_settings`)."""
+    dflt = _unrecorded_planner_settings(name)
+    return [
+        (k, a.get(k), b.get(k))
+        for k in sorted(set(a) | set(b))
+        if a.get(k, dflt.get(k)) != b.get(k, dflt.get(k))
+    ]
+
+
 def _as_stored(x):
     """``x`` as its JSON file holds it (tuples become lists, paths strings)."""
     return json.loads(json.dumps(x, default=str))
@@ -619,13 +632,9 @@ def merge_results(old: dict, new: dict) -> dict:
             bad.append(("planner_settings", sa, sb))
     else:
         for n in sorted(set(sa) & set(sb)):
-            # a setting one side lacks (run before the setting existed) is at the value
-            # the planner drove with then
-            dflt = _unrecorded_planner_settings(n)
             bad += [
-                (f"planner_settings[{n}][{k}]", sa[n].get(k), sb[n].get(k))
-                for k in sorted(set(sa[n]) | set(sb[n]))
-                if sa[n].get(k, dflt.get(k)) != sb[n].get(k, dflt.get(k))
+                (f"planner_settings[{n}][{k}]", x, y)
+                for k, x, y in settings_differences(n, sa[n], sb[n])
             ]
     if bad:
         raise SuiteError(

@@ -131,6 +131,12 @@ class PredictionObservation(gym.Wrapper):
             return self._augment(obs, replan=False), reward, terminated, truncated, info
         return self._augment(obs), reward, terminated, truncated, info
 
+    def close(self):
+        close = getattr(self.predictor, "close", None)
+        if close is not None:  # e.g. the oracle's shadow simulation
+            close()
+        return super().close()
+
     # ------------------------------------------------------------------ predictions
     def _due(self, now_s: float) -> bool:
         if self._last is None:

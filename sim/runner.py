@@ -405,6 +405,15 @@ class SumoSimulation:
             raise SumoError(f"SUMO fast-forward to t={until_s:.1f} s failed: {exc}") from exc
         finally:
             self.sumo_wall_s += time.perf_counter() - t0
+        self.adopt_present()
+
+    def adopt_present(self) -> None:
+        """Make the bookkeeping match the agents SUMO holds now: forget the agents
+        that are gone, register and subscribe those it does not know (after
+        :meth:`fast_forward`, or after a :meth:`load_state` of a state this simulation
+        did not save, as :class:`sim.shadow.ShadowSimulation` loads them)."""
+        api = self.api
+        self._rows_key = None
         present = set(api.vehicle.getIDList())
         for vid in list(self._static):
             if not self._static[vid].is_person and vid not in present:

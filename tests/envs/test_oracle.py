@@ -49,3 +49,73 @@ def test_oracle_equals_the_real_continuation(deterministic_scenario_dir):
         np.testing.assert_allclose(pred.xy_m[:, 1][seen], real[seen], atol=1e-6)
     finally:
         env.close()
+
+
+def _drive(env, steps: int) -> tuple[list, dict]:
+    """IDM drives ``steps`` steps (it reads no prediction, so the ego drives the same
+    whatever the predictor); the ids SUMO holds and every agent's centre per step."""
+    from envs.planners import make_planner
+
+    pl = make_planner("idm")
+    obs, _ = env.reset(seed=5)
+    pl.reset()
+    u = env.unwrapped
+    held, where = [], {}
+    for t in range(steps):
+        obs, _, term, trunc, _ = env.step(pl.act(obs))
+        held.append(sorted(u.sim.api.vehicle.getIDList()) + sorted(u.sim.api.person.getIDList()))
+        for vid, xy in zip(u.agents.ids, u.agents.xy_m, strict=True):
+            where[(vid, t)] = tuple(xy)
+        if term or trunc:
+            break
+    return held, where
+
+
+def test_the_oracle_leaves_the_traffic_alone(scenario_dir):
+    """Predicting every half second changes nothing in the simulation the ego drives in:
+    the same agents, at the same places, as without any predictor (SUMO with driver
+    imperfection, flows and person flows, where loading a state back loses agents)."""
+    from envs.wrappers import PredictionObservation
+
+    runs = {}
+    for predictor in ("none", "oracle"):
+        env = PredictionObservation(
+            gym.make(
+                "drogon_sim/Intersection-v0",
+                config={"scenario": scenario_dir, "warmup_s": (10.0, 10.0), "time_limit_s": 30.0},
+            ),
+            predictor,
+            replan_hz=2.0,
+            num_samples=2,
+        )
+        try:
+            runs[predictor] = _drive(env, 150)
+            if predictor == "oracle":
+                assert env.predictor.calls >= 20
+        finally:
+            env.close()
+    (held_a, where_a), (held_b, where_b) = runs["none"], runs["oracle"]
+    assert len(held_a) == len(held_b) > 60
+    assert held_a == held_b
+    assert where_a == where_b
+
+
+def test_closing_the_oracle_ends_its_shadow(deterministic_scenario_dir):
+    env = gym.make(
+        "drogon_sim/Intersection-v0",
+        config={"scenario": deterministic_scenario_dir, "warmup_s": (10.0, 10.0)},
+    )
+    try:
+        env.reset(seed=2)
+        u = env.unwrapped
+        oracle = OraclePredictor()
+        oracle.predict(u, u.observed_ids, 1, 5)
+        shadow = oracle._shadow
+        assert shadow is not None and shadow.running
+        oracle.close()
+        assert not shadow.running
+        pred = oracle.predict(u, u.observed_ids, 1, 5)  # starts another
+        assert pred.valid.any() and oracle._shadow.running
+        oracle.close()
+    finally:
+        env.close()

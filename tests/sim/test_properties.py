@@ -50,6 +50,11 @@ def test_projection_matches_the_definition(p):
 @given(clouds, st.floats(-50, 50), st.floats(-50, 50), st.floats(-np.pi, np.pi))
 def test_projection_commutes_with_the_frame_transform(p, x, y, yaw):
     """Projecting world points through local_from_points equals transforming first."""
+    # A point within float error of a cell border may land either side after the round
+    # trip through the world frame (and a cloud of many such points, as hypothesis draws
+    # them, moves many cells): keep the points clear of borders, then every cell agrees.
+    frac = np.abs(((p[:, :2] + 16.0) % 1.0) - 0.5)
+    p = p[(frac < 0.49).all(axis=1)]
     world_from_local = se2(x, y, yaw)
     t4 = np.eye(4)
     t4[:2, :2] = invert_se2(world_from_local)[:2, :2]
@@ -60,8 +65,7 @@ def test_projection_commutes_with_the_frame_transform(p, x, y, yaw):
     local = world.copy()
     local[:, :2] = transform_points(invert_se2(world_from_local), world[:, :2])
     b = project_points(local, GRID)
-    # Cells can differ only where a point sits within float error of a cell border.
-    assert np.mean(np.abs(a - b) > 1e-4) < 0.02
+    np.testing.assert_allclose(a, b, atol=1e-5)
 
 
 def square_zones() -> Zones:
