@@ -881,6 +881,10 @@ PLANNER_PICKS = {
         '`agent_heading="step"` (the default then)',
         '`agent_heading="tangent"` (bodies turn towards their path\'s tangent)',
     ),
+    "ebe": (
+        "`emergency_before_entry=False` (the default)",
+        "`emergency_before_entry=True`",
+    ),
     "chord": (
         '`agent_heading="tangent"` (the default)',
         '`agent_heading="chord"` (vehicles face the chord of their path from L/4 behind to'
@@ -934,6 +938,15 @@ _register_planner_pick(
 )
 
 
+_register_planner_pick(
+    "ebe",
+    *PLANNER_PICKS["ebe"],
+    name="closed_loop_ebe_held_out",
+    seeds_note=", none of which the setting was picked on",
+    where="on the suite's seeds",
+)
+
+
 @renderer("closed_loop_rear_paired", "closed_loop_rear_paired.json")
 def closed_loop_rear_paired() -> str:
     """``drogon-sim compare``: DROGON against Const-Vel episode by episode over the suite's
@@ -942,6 +955,31 @@ def closed_loop_rear_paired() -> str:
         "closed_loop_rear_paired.json",
         "A = Const-Vel, B = DROGON, the planner with `agent_rear_axle_frac=0.25`",
     )
+
+
+@renderer("closed_loop_ebe_paired", "closed_loop_ebe_paired.json")
+def closed_loop_ebe_paired() -> str:
+    """``drogon-sim compare``: DROGON against Const-Vel episode by episode over the suite's
+    seven seeds, the planner with ``emergency_before_entry=True``, by seed."""
+    pooled = paired_table(
+        "closed_loop_ebe_paired.json",
+        "A = Const-Vel, B = DROGON, the planner with `emergency_before_entry=True`",
+    )
+    d = load("closed_loop_ebe_paired.json")
+    rows = []
+    for seed, m in sorted(d["by_seed"].items(), key=lambda kv: int(kv[0])):
+        cells = [seed, f"{m['collision']['pairs']:,}"]
+        for k in ("collision", "at_fault_collision", "route_completion", "comfort"):
+            x = m[k]
+            n = x["pairs"]
+            cells.append(
+                f"{round(x['a'] * n):,} / {round(x['b'] * n):,} ({x['only_a']} A only, "
+                f"{x['only_b']} B only)"
+            )
+        rows.append(cells)
+    header = ["suite seed", "pairs", "collisions A / B", "at fault A / B", "routes A / B",
+              "comfortable A / B"]  # fmt: skip
+    return pooled + "\n\nBy suite seed (episodes):\n\n" + md_table(header, rows)
 
 
 @renderer("closed_loop_paired", "closed_loop_paired.json")
