@@ -144,15 +144,25 @@ class ShadowSimulation:
         self._proc = proc
         self._finalizer = weakref.finalize(self, _stop, proc)
         try:
-            _send(proc.stdin, args)
-            reply, _ = _recv(proc.stdout)
+            self._ask(args, f"the shadow SUMO for {sumocfg} did not start")
+        except SumoError:
+            self.close()
+            raise
+        return self
+
+    def _ask(self, msg: dict, failed: str) -> list[np.ndarray]:
+        """Send ``msg`` to the child and return the arrays of its answer; a child that
+        dies is closed, and either failure raises :class:`SumoError` with ``failed``."""
+        proc = self._proc
+        try:
+            _send(proc.stdin, msg)
+            reply, arrays = _recv(proc.stdout)
         except (OSError, EOFError) as exc:
             self.close()
-            raise SumoError(f"the shadow SUMO for {sumocfg} did not start: {exc}") from exc
+            raise SumoError(f"{failed}: the child died ({exc})") from exc
         if reply.get("error"):
-            self.close()
-            raise SumoError(f"the shadow SUMO for {sumocfg} did not start: {reply['error']}")
-        return self
+            raise SumoError(f"{failed}: {reply['error']}")
+        return arrays
 
     def close(self) -> None:
         """End the child (idempotent)."""
@@ -195,7 +205,6 @@ class ShadowSimulation:
                 at the next call).
         """
         self.start()
-        proc = self._proc
         req = {
             "state": str(state_path),
             "ids": list(agent_ids),
@@ -205,16 +214,8 @@ class ShadowSimulation:
             "ego_lane_change_mode": ego_lane_change_mode,
             "restart_seed": None if restart_seed is None else int(restart_seed),
         }
-        try:
-            _send(proc.stdin, req)
-            reply, arrays = _recv(proc.stdout)
-        except (OSError, EOFError) as exc:
-            self.close()
-            raise SumoError(f"the shadow SUMO died during a look-ahead: {exc}") from exc
-        if reply.get("error"):
-            raise SumoError(f"the shadow SUMO's look-ahead failed: {reply['error']}")
+        xy, seen = self._ask(req, "the shadow SUMO's look-ahead failed")
         self.calls += 1
-        xy, seen = arrays
         return xy, seen
 
 
