@@ -40,9 +40,12 @@ RECKLESS_PARAMS = {
 """Junction-model parameters given to the extra reckless drivers (``reckless_share``)."""
 REUSE_GAP_S = (2.0, 6.0)
 """Range of the traffic time left between episodes that reuse the running simulation (s)."""
-SUMO_EXTRA_ARGS = ("--end", "1e7", "--save-state.precision", "17")
+SUMO_EXTRA_ARGS = (
+    "--end", "1e7", "--save-state.precision", "17", "--save-state.transportables", "true",
+)  # fmt: skip
 """SUMO options of the env: no end time (episodes end by themselves); full-precision
-saved states, so the oracle's look-ahead restores the exact state."""
+saved states that hold the pedestrians too (SUMO leaves persons out of a saved state by
+default), so the oracle's look-ahead (:mod:`sim.shadow`) starts from the exact state."""
 
 
 class EnvError(RuntimeError):

@@ -9,11 +9,14 @@ into it loses traffic (SUMO does not restore the flow vehicles that departed dur
 the look-ahead, nor the pedestrians of person flows), and the oracle's episodes then
 ran in thinner traffic, without pedestrians, unlike every other predictor's. Its K
 samples are copies of that one future (weights 1/K); its intention is one-hot on the
-zone (relative to the ego) each agent occupies at the horizon. An agent the shadow
-does not see at the first step (one that ``loadState`` does not restore: in the
-presets, every pedestrian) gets Const-Vel's future. The shadow starts afresh with the
-simulation's seed at each episode, so an episode's look-aheads do not depend on the
-episodes before it.
+zone (relative to the ego) each agent occupies at the horizon. The env's SUMO saves
+pedestrians in its states (``--save-state.transportables``, off in SUMO by default); an
+agent the shadow still does not see at the first step (one the loaded state lacks)
+gets Const-Vel's future (:attr:`OraclePredictor.lost` counts them). The shadow's SUMO
+starts afresh, with the simulation's seed, before every look-ahead (about 10 ms): a
+look-ahead is then a function of the saved state alone, whatever ran in the child
+before, and libsumo, which after some tens of ``loadState`` calls of states that hold
+pedestrians dies in its own code, never loads twice.
 
 Exactness: the future is what SUMO then does when the ego really keeps its speed,
 the drivers are deterministic (``sigma = 0``) and no agent departs during the
@@ -35,6 +38,7 @@ import numpy as np
 from envs.ego import EGO_ID, LANE_STRATEGIC_ONLY
 from envs.prediction import WorldPrediction, const_vel_prediction
 from sim.conventions import NUM_ZONES
+from sim.runner import SumoError
 from sim.shadow import ShadowSimulation
 
 _STATE_DIR: Path | None = None
@@ -58,12 +62,12 @@ class OraclePredictor:
         self.calls = 0
         self.lost = 0  # agents given Const-Vel's future, over all calls
         self._shadow: ShadowSimulation | None = None
-        self._episode = None  # the env's episode of the last look-ahead
+        self.restarts = 0  # look-aheads asked again after the shadow's process died
 
     def close(self) -> None:
         """End the shadow simulation's process (idempotent; the next prediction starts
         another)."""
-        shadow, self._shadow, self._episode = self._shadow, None, None
+        shadow, self._shadow = self._shadow, None
         if shadow is not None:
             shadow.close()
 
@@ -83,18 +87,19 @@ class OraclePredictor:
         path = _state_dir() / "state.xml"
         sim.save_state(path)
         shadow = self._shadow_of(sim)
-        episode = getattr(env, "episode", None)
-        fresh = self._episode is None or episode is not self._episode
-        self._episode = episode  # the shadow starts afresh once per episode
-        xy, seen = shadow.look_ahead(
-            path,
-            ids,
-            steps,
+        ask = dict(
             ego_id=EGO_ID,
             ego_speed_mps=float(env.ego.state.speed_mps),
             ego_lane_change_mode=LANE_STRATEGIC_ONLY,
-            restart_seed=sim.seed if fresh else None,
+            restart_seed=sim.seed,  # each look-ahead from a fresh SUMO (module docstring)
         )
+        try:
+            xy, seen = shadow.look_ahead(path, ids, steps, **ask)
+        except SumoError:
+            if shadow.running:  # the child answered with an error: nothing to retry
+                raise
+            self.restarts += 1  # the child died: once more, in a new one
+            xy, seen = shadow.look_ahead(path, ids, steps, **ask)
         self.calls += 1
         # Hold the last seen position after an agent left the network.
         for i in range(n):

@@ -5,9 +5,9 @@ back (``simulation.saveState`` / ``loadState``) does not leave the simulation as
 was: SUMO's own documentation warns that on ``loadState`` "vehicles from an
 incrementally loaded route file as well as flow-vehicles may be missing", and in the
 presets (flows, person flows) the vehicles that a look-ahead saw depart are never
-inserted in the real continuation, and no pedestrian survives the load (the state
-SUMO saves holds none of the persons of the presets' person flows). Run every half
-second, such look-aheads empty the sidewalks and thin the traffic out.
+inserted in the real continuation, and no pedestrian survives the load (SUMO leaves
+persons out of a saved state unless ``--save-state.transportables`` is on). Run every
+half second, such look-aheads empty the sidewalks and thin the traffic out.
 
 :class:`ShadowSimulation` leaves the simulation alone: the caller saves its state
 (saving changes nothing: the continuation stays the same to the bit), and a second
@@ -17,9 +17,10 @@ the same options; it is started on first use, kept between look-aheads, started
 again when the scenario or the options change, and ends with its parent (it exits
 when its input closes).
 
-What the look-ahead can see is what SUMO's state holds: the agents that
-``loadState`` does not restore (in the presets, the pedestrians) are reported as not
-seen, and the agents that would depart during the look-ahead may be missing from it.
+What the look-ahead can see is what SUMO's state holds: pedestrians only if the
+simulation that saved it runs with ``--save-state.transportables true`` (the env's
+does), and the agents that would depart during the look-ahead may be missing from it.
+An agent the state lacks is reported as not seen.
 """
 
 from __future__ import annotations

@@ -51,31 +51,44 @@ def test_oracle_equals_the_real_continuation(deterministic_scenario_dir):
         env.close()
 
 
-def _drive(env, steps: int) -> tuple[list, dict]:
+def _drive(env, steps: int, seed: int) -> tuple[list, dict, int]:
     """IDM drives ``steps`` steps (it reads no prediction, so the ego drives the same
-    whatever the predictor); the ids SUMO holds and every agent's centre per step."""
+    whatever the predictor); the ids SUMO holds and every agent's centre per step, and
+    how often a pedestrian was among the agents observed (those predicted)."""
     from envs.planners import make_planner
 
     pl = make_planner("idm")
-    obs, _ = env.reset(seed=5)
+    obs, _ = env.reset(seed=seed)
     pl.reset()
     u = env.unwrapped
-    held, where = [], {}
+    held, where, walkers = [], {}, 0
     for t in range(steps):
         obs, _, term, trunc, _ = env.step(pl.act(obs))
+        walkers += sum(v.startswith("p_") for v in u.observed_ids)
         held.append(sorted(u.sim.api.vehicle.getIDList()) + sorted(u.sim.api.person.getIDList()))
         for vid, xy in zip(u.agents.ids, u.agents.xy_m, strict=True):
             where[(vid, t)] = tuple(xy)
         if term or trunc:
             break
-    return held, where
+    return held, where, walkers
 
 
-def test_the_oracle_leaves_the_traffic_alone(scenario_dir):
+@pytest.fixture(scope="module")
+def urban_dir(tmp_path_factory) -> str:
+    """``urban-4way-signal``: flows, person flows, a signal."""
+    from envs.scenario_source import resolve_scenario
+
+    return str(resolve_scenario("urban-4way-signal", tmp_path_factory.mktemp("urban")).root)
+
+
+def test_the_oracle_leaves_the_traffic_alone(urban_dir):
     """Predicting every half second changes nothing in the simulation the ego drives in:
     the same agents, at the same places, as without any predictor (SUMO with driver
-    imperfection, flows and person flows, where loading a state back loses agents)."""
+    imperfection, flows and person flows, where loading a state back loses agents), and
+    every agent asked for, pedestrians too, is in the look-ahead."""
     from envs.wrappers import PredictionObservation
+
+    scenario_dir = urban_dir
 
     runs = {}
     for predictor in ("none", "oracle"):
@@ -89,13 +102,15 @@ def test_the_oracle_leaves_the_traffic_alone(scenario_dir):
             num_samples=2,
         )
         try:
-            runs[predictor] = _drive(env, 150)
+            runs[predictor] = _drive(env, 150, seed=10)  # pedestrians in view
             if predictor == "oracle":
-                assert env.predictor.calls >= 20
+                assert env.predictor.calls >= 15
+                assert env.predictor.lost == 0  # nobody handed over to Const-Vel
         finally:
             env.close()
-    (held_a, where_a), (held_b, where_b) = runs["none"], runs["oracle"]
+    (held_a, where_a, walkers), (held_b, where_b, _) = runs["none"], runs["oracle"]
     assert len(held_a) == len(held_b) > 60
+    assert walkers > 5  # the oracle was asked about pedestrians
     assert held_a == held_b
     assert where_a == where_b
 
