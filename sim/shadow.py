@@ -87,12 +87,11 @@ def _stop(proc: subprocess.Popen) -> None:
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()
-    for s in (proc.stdout,):
-        try:
-            if s is not None:
-                s.close()
-        except OSError:
-            pass
+    try:
+        if proc.stdout is not None:
+            proc.stdout.close()
+    except OSError:
+        pass
 
 
 class ShadowSimulation:
@@ -192,9 +191,9 @@ class ShadowSimulation:
         The ego ``ego_id`` (if it is in the state) gets SUMO's safety checks off, as the
         env drives it, ``ego_lane_change_mode`` if given, and keeps ``ego_speed_mps`` at
         every step. With ``restart_seed`` the child's SUMO starts afresh with that seed
-        first: ``loadState`` keeps SUMO's random streams where the last look-ahead left
-        them, so a caller that restarts at the start of each episode gets the same
-        look-aheads whatever ran in the child before (the suite's episodes stay
+        first (about 10 ms): ``loadState`` keeps SUMO's random streams where the last
+        look-ahead left them, so only a restarted look-ahead is the same whatever ran in
+        the child before (the oracle restarts every one: the suite's episodes stay
         reproducible however they are spread over workers).
 
         Returns:

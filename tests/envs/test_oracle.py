@@ -134,3 +134,37 @@ def test_closing_the_oracle_ends_its_shadow(deterministic_scenario_dir):
         oracle.close()
     finally:
         env.close()
+
+
+def test_an_agent_the_state_lacks_gets_const_vel(deterministic_scenario_dir):
+    """An agent the loaded state does not hold (the shadow reports it unseen) gets
+    Const-Vel's future, valid, and is counted; the others keep the look-ahead's."""
+    from envs.prediction import const_vel_prediction
+
+    env = gym.make(
+        "drogon_sim/Intersection-v0",
+        config={"scenario": deterministic_scenario_dir, "warmup_s": (20.0, 20.0)},
+    )
+    oracle = OraclePredictor()
+    try:
+        env.reset(seed=21)
+        u = env.unwrapped
+        ids = u.observed_ids
+        assert len(ids) >= 2
+        shadow = oracle._shadow_of(u.sim)
+        real = shadow.look_ahead
+
+        def drops_first(*a, **kw):  # as if the state lacked the first agent
+            xy, seen = real(*a, **kw)
+            xy[0], seen[0] = 0.0, False
+            return xy, seen
+
+        shadow.look_ahead = drops_first
+        pred = oracle.predict(u, ids, 2, 10)
+        cv = const_vel_prediction(u, ids, 2, 10)
+        assert oracle.lost == 1 and pred.valid.all()
+        np.testing.assert_array_equal(pred.xy_m[0], cv.xy_m[0])
+        assert not np.array_equal(pred.xy_m[1:], cv.xy_m[1:])  # the look-ahead's own
+    finally:
+        oracle.close()
+        env.close()
