@@ -242,11 +242,54 @@ def loop_settings_words(d: dict) -> str:
     return ", ".join(w for w in words if w)
 
 
-@renderer("headline", HELDOUT_FILE, "closed_loop_suite.json")
+CONFIRM_SEEDS = (20, 21, 22, 23, 24)
+"""Suite seeds no setting was picked or judged on (``bench/confirm_seeds.sh``)."""
+CONFIRM_FILES = tuple(f"closed_loop_confirm_seed{s}.json" for s in CONFIRM_SEEDS)
+
+
+def pooled_rows(*files: str) -> list[dict]:
+    """Each (planner, predictor) pair's episodes of ``closed-loop --json`` files on different
+    seeds, pooled (``envs.suite.summarize``); blind planner first, by predictor. The
+    files must hold the same pairs, run with the same settings."""
+    from envs.suite import settings_differences, summarize
+
+    results = [load(f) for f in files]
+    first = results[0]
+    for f, r in zip(files[1:], results[1:], strict=True):
+        pairs = {(x["planner"], x["predictor"]) for x in r["table"]}
+        if pairs != {(x["planner"], x["predictor"]) for x in first["table"]}:
+            raise ValueError(f"{f} holds other (planner, predictor) pairs than {files[0]}")
+        a, b = first["config"], r["config"]
+        bad = [
+            k
+            for k in ("scenarios", "episodes", "replan_hz", "num_samples", "env")
+            if a.get(k) != b.get(k)
+        ]
+        for n in sorted(set(a.get("planner_settings", {})) | set(b.get("planner_settings", {}))):
+            bad += [
+                f"planner_settings[{n}][{k}]"
+                for k, _, _ in settings_differences(
+                    n,
+                    a.get("planner_settings", {}).get(n, {}),
+                    b.get("planner_settings", {}).get(n, {}),
+                )
+            ]
+        if a.get("predictor_settings") != b.get("predictor_settings"):
+            bad.append("predictor_settings")
+        if bad:
+            raise ValueError(f"{f} was run with other settings than {files[0]}: {bad}")
+    rows = summarize([row for r in results for row in r["rows"]])
+    return sorted(
+        rows, key=lambda r: (r["planner"] != "idm", PREDICTOR_ORDER.get(r["predictor"], 9))
+    )
+
+
+@renderer("headline", HELDOUT_FILE, *CONFIRM_FILES)
 def headline() -> str:
-    """Open loop (the held-out test set) beside closed loop (the reference planners), per predictor."""
+    """Open loop (the held-out test set) beside closed loop (the confirmation seeds, pooled),
+    per predictor."""
     ev = load(HELDOUT_FILE)
-    closed = {r["predictor"]: r for r in suite_rows("closed_loop_suite.json")}
+    closed = {r["predictor"]: r for r in pooled_rows(*CONFIRM_FILES)}
     lines = [
         ("IDM planner, no prediction", None, "none"),
         ("Const-Vel", "Const-Vel", "const-vel"),
@@ -263,22 +306,26 @@ def headline() -> str:
                 pair(r["ade_m"]["4.0"], r["fde_m"]["4.0"]) if r else "-",
                 pct(r["intention_accuracy"]) if r else "-",
                 pct(c["collision"]) if c else "-",
+                pct(c["at_fault_collision"]) if c else "-",
                 pct(c["route_completion"]) if c else "-",
                 pct(c["comfort"]) if c else "-",
                 num(c["driving_score"], 3) if c and "driving_score" in c else "-",
             ]
         )
-    header = ["predictor", "ADE / FDE 4 s (m)", "intention acc.", "collision", "completed"]
-    header += ["comfortable", "driving score"]
-    c = load("closed_loop_suite.json")["config"]
+    header = ["predictor", "ADE / FDE 4 s (m)", "intention acc.", "collision", "at fault"]
+    header += ["completed", "comfortable", "driving score"]
+    c = load(CONFIRM_FILES[0])["config"]
     n = next(iter(ev.values()))["num_agents"]["4.0"]
+    episodes = int(next(iter(closed.values()))["episodes"])
+    seeds = ", ".join(str(s) for s in CONFIRM_SEEDS)
     caption = (
         f"\n\nOpen loop: {n:,} agents of the held-out test set (24 sampled intersections and the "
         f"six presets, never trained on); Prob-20 is the best of 20. Closed loop: the "
-        f"prediction-aware planner (IDM for the first row), {c['episodes']} seeded episodes on "
-        f"each of {', '.join(f'`{x}`' for x in c['scenarios'])}, replanning at "
-        f"{c['replan_hz']:g} Hz with all K = {c['num_samples']} weighted samples; driving score "
-        "in the CARLA Leaderboard's form."
+        f"prediction-aware planner (IDM for the first row), {episodes:,} seeded episodes per "
+        f"row, {c['episodes']} on each of {', '.join(f'`{x}`' for x in c['scenarios'])} on each "
+        f"of the suite seeds {seeds} (no setting of the planner or of DROGON in the loop was "
+        f"picked or judged on them), replanning at {c['replan_hz']:g} Hz with all "
+        f"K = {c['num_samples']} weighted samples; driving score in the CARLA Leaderboard's form."
     )
     d = c.get("predictor_settings", {}).get("drogon")
     if d:  # open loop samples with the paper's prior; the loop with the adapter's settings
@@ -286,7 +333,26 @@ def headline() -> str:
             f" DROGON in the loop: latent scale {d['latent_scale']:g} (open loop: 1, the "
             f"paper's), {loop_settings_words(d)}."
         )
-    return md_table(header, body, "lrrrrrr") + caption
+    return md_table(header, body, "lrrrrrrr") + caption
+
+
+@renderer("closed_loop_confirm", *CONFIRM_FILES)
+def closed_loop_confirm() -> str:
+    """Planners x predictors on the confirmation seeds, each pair's episodes pooled."""
+    seeds = ", ".join(str(s) for s in CONFIRM_SEEDS)
+    return suite_table(pooled_rows(*CONFIRM_FILES)) + (
+        f"\n\nSuite seeds {seeds} pooled (`bench/confirm_seeds.sh`); no setting was picked "
+        "or judged on them."
+    )
+
+
+@renderer("closed_loop_confirm_paired", "closed_loop_confirm_paired.json")
+def closed_loop_confirm_paired() -> str:
+    """``drogon-sim compare``: DROGON against Const-Vel on the confirmation seeds."""
+    return paired_table(
+        "closed_loop_confirm_paired.json",
+        seeds_note=", no setting picked or judged on them",
+    )
 
 
 def dataset_table(name: str) -> str:
@@ -844,6 +910,7 @@ ADAPTER_PICKS = {
     "latent": ("`latent_scale=1` (the prior)", "`latent_scale=0.5`"),
     "lanes": ('`lanes="model"`', '`lanes="keep"`'),
     "exits": ('`exits="model"`', '`exits="lane"`'),
+    "lane_exits": ('`exits="model"`', '`exits="lane"`'),
     "through": ('`lanes="keep"`', '`lanes="through"`'),
 }
 """``closed_loop_<key>_pick``: ``drogon-sim compare`` of two settings of the DROGON adapter

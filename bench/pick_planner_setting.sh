@@ -18,8 +18,10 @@
 #        --by-seed) against the stored files; run it only after the pick.
 # Runs go to runs/$NAME/ (RUNS=... elsewhere); a run whose JSON is there already is kept,
 # so the same command goes on after an interruption. About 7 minutes per seed and arm on
-# 2 idle cores (EPISODES=... per scenario, 100 by default). CONFIG is the planner's keyword arguments (`--planner-config`'s
-# "prediction" entry).
+# 2 idle cores (EPISODES=... per scenario, 100 by default). CONFIG is the planner's keyword
+# arguments (`--planner-config`'s "prediction" entry); with SETTING_OF=drogon it is the
+# DROGON adapter's instead (`--predictor-config`'s "drogon" entry), and only DROGON's arms
+# are run and compared (the setting changes nothing for Const-Vel).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 STAGE=${1:-}
@@ -39,9 +41,16 @@ except ValueError:
     ok = False
 sys.exit(0 if ok else 1)
 PYEOF
-PLANNER_CONFIG="{\"prediction\": $CONFIG}"
-SUITE=(--planner prediction --predictor const-vel,drogon --scenarios urban-4way-signal,priority-4way
-       --episodes "${EPISODES:-100}" --workers 2 --samples 20 --env-config '{"time_limit_s": 40}')
+case "${SETTING_OF:-planner}" in
+  planner) SETTING=(--planner-config "{\"prediction\": $CONFIG}"); RUN_PREDICTORS=const-vel,drogon ;;
+  drogon) SETTING=(--predictor-config "{\"drogon\": $CONFIG}"); RUN_PREDICTORS=drogon ;;
+  *) echo "SETTING_OF=$SETTING_OF: expected planner or drogon" >&2; exit 2 ;;
+esac
+PREDICTORS=(drogon)  # compared, in this order
+[ "$RUN_PREDICTORS" = drogon ] || PREDICTORS+=(const-vel)
+SUITE=(--planner prediction --predictor "$RUN_PREDICTORS"
+       --scenarios urban-4way-signal,priority-4way --episodes "${EPISODES:-100}" --workers 2
+       --samples 20 --env-config '{"time_limit_s": 40}')
 mkdir -p "$RUNS"
 
 run() {  # run SEED FILE [ARGS...]: the suite on SEED into FILE, unless FILE is there
@@ -70,12 +79,12 @@ case "$STAGE" in
     done
     for s in $SEEDS; do
       run "$s" "$RUNS/default-seed$s.json"
-      run "$s" "$RUNS/$NAME-seed$s.json" --planner-config "$PLANNER_CONFIG"
+      run "$s" "$RUNS/$NAME-seed$s.json" "${SETTING[@]}"
     done
     A=()
     for s in $SEEDS; do A+=("$RUNS/default-seed$s.json"); done
     B=$(arms "$RUNS/$NAME-seed")
-    for p in drogon const-vel; do
+    for p in "${PREDICTORS[@]}"; do
       suffix=""
       [ "$p" = const-vel ] && suffix=_cv
       $DS compare "${A[@]}" --a "prediction:$p" --b "prediction:$p@$B" \
@@ -90,10 +99,10 @@ case "$STAGE" in
       [ "$s" = 0 ] && f="$R/closed_loop_suite.json"
       [ -s "$f" ] || { echo "no stored suite file $f for seed $s" >&2; exit 2; }
       stored+=("$f")
-      run "$s" "$RUNS/held-seed$s.json" --planner-config "$PLANNER_CONFIG"
+      run "$s" "$RUNS/held-seed$s.json" "${SETTING[@]}"
     done
     B=$(arms "$RUNS/held-seed")
-    for p in drogon const-vel; do
+    for p in "${PREDICTORS[@]}"; do
       suffix=""
       [ "$p" = const-vel ] && suffix=_cv
       $DS compare "${stored[@]}" --a "prediction:$p" --b "prediction:$p@$B" --by-seed \

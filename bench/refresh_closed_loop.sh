@@ -15,10 +15,11 @@
 #   5. both planner sweeps and the DROGON video;
 #   6. DROGON's variant rows on the suite (latent scale 1 with standing model / snap /
 #      const-vel);
-#   7. the generated docs (bench/make_docs.py).
+#   7. the confirmation seeds (bench/confirm_seeds.sh, the README's headline);
+#   8. the generated docs (bench/make_docs.py).
 # WHAT=drogon: only DROGON's predictions changed (bench/refresh_drogon.sh calls it so):
-#   step 2 reruns only DROGON's rows of seeds 1 to 6 (--update), and step 3 is left out.
-# About 2 hours on 2 idle cores (WHAT=drogon: about 100 minutes). SKIP="5 6" leaves out
+#   steps 2 and 7 rerun only DROGON's rows (--update), and step 3 is left out.
+# About 3 hours on 2 idle cores (WHAT=drogon: about 130 minutes). SKIP="5 6" leaves out
 # steps; SEEDS="3 4" reruns only those seeds in step 2 (the others' files already made, e.g. by a
 # pick on the tuning seeds).
 set -euo pipefail
@@ -100,6 +101,14 @@ if ! skip 6; then
       --json "$R/closed_loop_drogon_$f.json"
   done
 fi
-step 7 "docs"
+if ! skip 7; then
+  step 7 "the confirmation seeds"
+  if [ "$WHAT" = drogon ]; then
+    FORCE=1 PREDICTORS=drogon bench/confirm_seeds.sh
+  else
+    FORCE=1 bench/confirm_seeds.sh
+  fi
+fi
+step 8 "docs"
 $PY bench/make_docs.py
 echo "refresh done ($(date -u +%H:%M:%S) UTC)"

@@ -3,7 +3,7 @@
 #
 #   nohup bench/refresh_drogon.sh > runs/refresh_drogon.log 2>&1 &
 #
-# Steps (each prints a start line; about 2 hours on 2 idle cores, the closed loop being
+# Steps (each prints a start line; about 2.5 hours on 2 idle cores, the closed loop being
 # most of it):
 #   1. copy RUN/best/{model.safetensors,config.json}, RUN/splits.json and RUN/state.pt
 #      (the resume state) into CKPT;
@@ -11,7 +11,8 @@
 #   3. latent report (merged into bench/results/latent_heldout.json) and its figure;
 #   4. the learning curve (bench/results/training_curve.json, docs/img/learning_curve.png);
 #   5. inference latency (bench_inference_v2.json, and the inference / drogon bench rows);
-#   6. the 200-episode closed-loop suite, and DROGON's row with analytic frames;
+#   6. the 200-episode closed-loop suite, DROGON's row with analytic frames, and the
+#      confirmation seeds (the README's headline);
 #   7. what is built on the suite's DROGON rows: suite seeds 1 to 4, both paired
 #      comparisons, where the time goes (both hold-back files), the predictions inside the
 #      loop, both planner sweeps, the DROGON video and DROGON's variant rows (the
@@ -78,7 +79,7 @@ fi
 if ! skip 6 || ! skip 7; then  # bench/refresh_closed_loop.sh, DROGON's rows only
   step "6-7" "the closed loop (bench/refresh_closed_loop.sh, WHAT=drogon)"
   loop_skip=""
-  skip 6 && loop_skip="1"
+  skip 6 && loop_skip="1 7"
   skip 7 && loop_skip="$loop_skip 2 4 5 6"
   WHAT=drogon SKIP="$loop_skip" bench/refresh_closed_loop.sh
 fi

@@ -66,3 +66,30 @@ def test_formatting_helpers(make_docs):
         make_docs.md_table(["a", "b"], [["x|y", "2"]], "lr")
         == "| a | b |\n|---|---:|\n| x\\|y | 2 |"
     )
+
+
+def test_pooled_rows_pool_each_pairs_episodes_over_seeds(make_docs):
+    a, b = "closed_loop_suite_seed1.json", "closed_loop_suite_seed2.json"
+    pooled = {r["predictor"]: r for r in make_docs.pooled_rows(a, b)}
+    assert sorted(pooled) == ["const-vel", "drogon"]
+    for pred, r in pooled.items():
+        one = [
+            next(x for x in make_docs.load(f)["table"] if x["predictor"] == pred) for f in (a, b)
+        ]
+        assert r["episodes"] == one[0]["episodes"] + one[1]["episodes"]
+        for m in ("collision", "route_completion", "comfort"):  # equal episodes: the mean
+            assert r[m] == pytest.approx(0.5 * (one[0][m] + one[1][m]))
+    # the seed-0 suite holds more pairs (IDM, Oracle) than seed 1's
+    with pytest.raises(ValueError, match="other .planner, predictor. pairs"):
+        make_docs.pooled_rows("closed_loop_suite.json", a)
+
+
+def test_pooled_rows_refuse_suites_run_with_other_settings(make_docs, monkeypatch):
+    real = make_docs.load
+    a = "closed_loop_suite_seed1.json"
+    other = {**real(a), "config": {**real(a)["config"], "episodes": 7}}
+    monkeypatch.setattr(
+        make_docs, "load", lambda name: other if name == "other.json" else real(name)
+    )
+    with pytest.raises(ValueError, match=r"other.json was run with other settings.*episodes"):
+        make_docs.pooled_rows(a, "other.json")
