@@ -917,20 +917,32 @@ ADAPTER_PICKS = {
 in the loop on the tuning seeds (A's setting, B's setting)."""
 
 
-def _register_adapter_pick(key: str, a: str, b: str) -> None:
-    name = f"closed_loop_{key}_pick"
+def _register_adapter_pick(
+    key: str,
+    a: str,
+    b: str,
+    name: str | None = None,
+    seeds_note: str = ", not the suite's",
+    where: str = "on the tuning seeds",
+) -> None:
+    name = name or f"closed_loop_{key}_pick"
 
     def render() -> str:
-        return paired_table(
-            f"{name}.json", f"A = DROGON with {a}, B = with {b}", ", not the suite's"
-        )
+        return paired_table(f"{name}.json", f"A = DROGON with {a}, B = with {b}", seeds_note)
 
-    render.__doc__ = f"``drogon-sim compare`` of DROGON's {key} setting on the tuning seeds."
+    render.__doc__ = f"``drogon-sim compare`` of DROGON's {key} setting {where}."
     renderer(name, f"{name}.json")(render)
 
 
 for _key, (_a, _b) in ADAPTER_PICKS.items():
     _register_adapter_pick(_key, _a, _b)
+_register_adapter_pick(
+    "lane_exits",
+    *ADAPTER_PICKS["lane_exits"],
+    name="closed_loop_lane_exits_held_out",
+    seeds_note=", none of which the setting was picked on",
+    where="on the suite's seeds",
+)
 
 
 PLANNER_PICKS = {
