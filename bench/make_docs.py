@@ -917,32 +917,43 @@ ADAPTER_PICKS = {
 in the loop on the tuning seeds (A's setting, B's setting)."""
 
 
-def _register_adapter_pick(
+def _register_pick(
     key: str,
     a: str,
     b: str,
+    of: str,
     name: str | None = None,
     seeds_note: str = ", not the suite's",
     where: str = "on the tuning seeds",
 ) -> None:
+    """Register ``closed_loop_<key>_pick`` (or ``name``): ``drogon-sim compare`` of
+    settings A and B of the planner (``of="planner"``: DROGON's file and Const-Vel's
+    ``_cv`` file) or of the DROGON adapter (``of="drogon"``: DROGON's file alone)."""
     name = name or f"closed_loop_{key}_pick"
+    if of == "planner":
+        files = ((f"{name}.json", "DROGON"), (f"{name}_cv.json", "Const-Vel"))
+    else:
+        files = ((f"{name}.json", None),)
 
     def render() -> str:
-        return paired_table(f"{name}.json", f"A = DROGON with {a}, B = with {b}", seeds_note)
+        out = []
+        for file, who in files:
+            if who is None:
+                out.append(paired_table(file, f"A = DROGON with {a}, B = with {b}", seeds_note))
+                continue
+            arms = f"{who}'s predictions. A = the planner with {a}, B = with {b}"
+            out.append(f"**{who}**\n\n" + paired_table(file, arms, seeds_note))
+        return "\n\n".join(out)
 
-    render.__doc__ = f"``drogon-sim compare`` of DROGON's {key} setting {where}."
-    renderer(name, f"{name}.json")(render)
+    whose = "the planner's" if of == "planner" else "DROGON's"
+    render.__doc__ = f"``drogon-sim compare`` of {whose} {key} setting {where}" + (
+        ", with DROGON's predictions and with Const-Vel's." if of == "planner" else "."
+    )
+    renderer(name, *(f for f, _ in files))(render)
 
 
 for _key, (_a, _b) in ADAPTER_PICKS.items():
-    _register_adapter_pick(_key, _a, _b)
-_register_adapter_pick(
-    "lane_exits",
-    *ADAPTER_PICKS["lane_exits"],
-    name="closed_loop_lane_exits_held_out",
-    seeds_note=", none of which the setting was picked on",
-    where="on the suite's seeds",
-)
+    _register_pick(_key, _a, _b, "drogon")
 
 
 PLANNER_PICKS = {
@@ -975,55 +986,26 @@ PLANNER_PICKS = {
 the tuning seeds (A's setting, B's setting)."""
 
 
-def _register_planner_pick(
-    key: str,
-    a: str,
-    b: str,
-    name: str | None = None,
-    seeds_note: str = ", not the suite's",
-    where: str = "on the tuning seeds",
-) -> None:
-    name = name or f"closed_loop_{key}_pick"
-
-    def render() -> str:
-        out = []
-        for file, who in ((f"{name}.json", "DROGON"), (f"{name}_cv.json", "Const-Vel")):
-            arms = f"{who}'s predictions. A = the planner with {a}, B = with {b}"
-            out.append(f"**{who}**\n\n" + paired_table(file, arms, seeds_note))
-        return "\n\n".join(out)
-
-    render.__doc__ = (
-        f"``drogon-sim compare`` of the planner's {key} setting {where}, with DROGON's "
-        "predictions and with Const-Vel's."
-    )
-    renderer(name, f"{name}.json", f"{name}_cv.json")(render)
-
-
 for _key, (_a, _b) in PLANNER_PICKS.items():
-    _register_planner_pick(_key, _a, _b)
-_register_planner_pick(
-    "rear",
-    *PLANNER_PICKS["rear"],
-    name="closed_loop_rear_held_out",
-    seeds_note=", none of which the setting was found or picked on",
-    where="on the suite's seeds",
-)
-_register_planner_pick(
-    "tangent",
-    *PLANNER_PICKS["tangent"],
-    name="closed_loop_tangent_held_out",
-    seeds_note=", none of which the setting was found or picked on",
-    where="on the suite's seeds",
-)
+    _register_pick(_key, _a, _b, "planner")
 
-
-_register_planner_pick(
-    "ebe",
-    *PLANNER_PICKS["ebe"],
-    name="closed_loop_ebe_held_out",
-    seeds_note=", none of which the setting was picked on",
-    where="on the suite's seeds",
+JUDGED = (
+    ("rear", "planner", ", none of which the setting was found or picked on"),
+    ("tangent", "planner", ", none of which the setting was found or picked on"),
+    ("ebe", "planner", ", none of which the setting was picked on"),
+    ("lane_exits", "drogon", ", none of which the setting was picked on"),
 )
+"""``closed_loop_<key>_held_out``: settings judged on the suite's seeds after their pick
+(key, whose setting, the seeds' note)."""
+for _key, _of, _note in JUDGED:
+    _register_pick(
+        _key,
+        *(PLANNER_PICKS if _of == "planner" else ADAPTER_PICKS)[_key],
+        _of,
+        name=f"closed_loop_{_key}_held_out",
+        seeds_note=_note,
+        where="on the suite's seeds",
+    )
 
 
 @renderer("closed_loop_rear_paired", "closed_loop_rear_paired.json")
