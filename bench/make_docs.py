@@ -322,9 +322,9 @@ def headline() -> str:
         f"\n\nOpen loop: {n:,} agents of the held-out test set (24 sampled intersections and the "
         f"six presets, never trained on); Prob-20 is the best of 20. Closed loop: the "
         f"prediction-aware planner (IDM for the first row), {episodes:,} seeded episodes per "
-        f"row, {c['episodes']} on each of {', '.join(f'`{x}`' for x in c['scenarios'])} on each "
-        f"of the suite seeds {seeds} (no setting of the planner or of DROGON in the loop was "
-        f"picked or judged on them), replanning at {c['replan_hz']:g} Hz with all "
+        f"row: {c['episodes']} on each of {' and '.join(f'`{x}`' for x in c['scenarios'])} "
+        f"for each of the suite seeds {seeds} (no setting of the planner or of DROGON in the "
+        f"loop was picked or judged on them), replanning at {c['replan_hz']:g} Hz with all "
         f"K = {c['num_samples']} weighted samples; driving score in the CARLA Leaderboard's form."
     )
     d = c.get("predictor_settings", {}).get("drogon")
