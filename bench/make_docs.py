@@ -171,15 +171,12 @@ PREDICTOR_ORDER = {"none": 0, "const-vel": 1, "drogon": 2, "oracle": 3}
 
 def suite_rows(*files: str, key: str = "table") -> list[dict]:
     """The rows of ``closed-loop --json`` files together, blind planner first, by predictor."""
-    rows = [row for f in files for row in load(f)[key]]
-    return sorted(
-        rows,
-        key=lambda r: (
-            r["planner"] != "idm",
-            PREDICTOR_ORDER.get(r["predictor"], 9),
-            r.get("scenario", ""),
-        ),
-    )
+    return sorted((row for f in files for row in load(f)[key]), key=suite_order)
+
+
+def suite_order(r: dict) -> tuple:
+    """Blind planner first, then by predictor (and scenario)."""
+    return (r["planner"] != "idm", PREDICTOR_ORDER.get(r["predictor"], 9), r.get("scenario", ""))
 
 
 def frames_of(row: dict) -> str:
@@ -249,10 +246,12 @@ CONFIRM_FILES = tuple(f"closed_loop_confirm_seed{s}.json" for s in CONFIRM_SEEDS
 
 def pooled_rows(*files: str) -> list[dict]:
     """Each (planner, predictor) pair's episodes of ``closed-loop --json`` files on different
-    seeds, pooled (``envs.suite.summarize``); blind planner first, by predictor. The
-    files must hold the same pairs, run with the same settings."""
-    from envs.suite import settings_differences, summarize
+    seeds, pooled (``envs.suite.summarize``), in :func:`suite_order`. The files must hold
+    the same pairs, run with the same settings but the seed
+    (``envs.suite.config_differences``) and the same predictor settings."""
+    from envs.suite import MERGE_MUST_MATCH, config_differences, summarize
 
+    keys = tuple(k for k in MERGE_MUST_MATCH if k != "seed")
     results = [load(f) for f in files]
     first = results[0]
     for f, r in zip(files[1:], results[1:], strict=True):
@@ -260,28 +259,12 @@ def pooled_rows(*files: str) -> list[dict]:
         if pairs != {(x["planner"], x["predictor"]) for x in first["table"]}:
             raise ValueError(f"{f} holds other (planner, predictor) pairs than {files[0]}")
         a, b = first["config"], r["config"]
-        bad = [
-            k
-            for k in ("scenarios", "episodes", "replan_hz", "num_samples", "env")
-            if a.get(k) != b.get(k)
-        ]
-        for n in sorted(set(a.get("planner_settings", {})) | set(b.get("planner_settings", {}))):
-            bad += [
-                f"planner_settings[{n}][{k}]"
-                for k, _, _ in settings_differences(
-                    n,
-                    a.get("planner_settings", {}).get(n, {}),
-                    b.get("planner_settings", {}).get(n, {}),
-                )
-            ]
+        bad = [k for k, _, _ in config_differences(a, b, keys)]
         if a.get("predictor_settings") != b.get("predictor_settings"):
             bad.append("predictor_settings")
         if bad:
             raise ValueError(f"{f} was run with other settings than {files[0]}: {bad}")
-    rows = summarize([row for r in results for row in r["rows"]])
-    return sorted(
-        rows, key=lambda r: (r["planner"] != "idm", PREDICTOR_ORDER.get(r["predictor"], 9))
-    )
+    return sorted(summarize([row for r in results for row in r["rows"]]), key=suite_order)
 
 
 @renderer("headline", HELDOUT_FILE, *CONFIRM_FILES)
@@ -930,26 +913,22 @@ def _register_pick(
     settings A and B of the planner (``of="planner"``: DROGON's file and Const-Vel's
     ``_cv`` file) or of the DROGON adapter (``of="drogon"``: DROGON's file alone)."""
     name = name or f"closed_loop_{key}_pick"
-    if of == "planner":
-        files = ((f"{name}.json", "DROGON"), (f"{name}_cv.json", "Const-Vel"))
+    if of == "planner":  # (file, heading, arms), one per predictor
+        files = tuple(
+            (f, f"**{who}**\n\n", f"{who}'s predictions. A = the planner with {a}, B = with {b}")
+            for f, who in ((f"{name}.json", "DROGON"), (f"{name}_cv.json", "Const-Vel"))
+        )
     else:
-        files = ((f"{name}.json", None),)
+        files = ((f"{name}.json", "", f"A = DROGON with {a}, B = with {b}"),)
 
     def render() -> str:
-        out = []
-        for file, who in files:
-            if who is None:
-                out.append(paired_table(file, f"A = DROGON with {a}, B = with {b}", seeds_note))
-                continue
-            arms = f"{who}'s predictions. A = the planner with {a}, B = with {b}"
-            out.append(f"**{who}**\n\n" + paired_table(file, arms, seeds_note))
-        return "\n\n".join(out)
+        return "\n\n".join(h + paired_table(f, arms, seeds_note) for f, h, arms in files)
 
     whose = "the planner's" if of == "planner" else "DROGON's"
     render.__doc__ = f"``drogon-sim compare`` of {whose} {key} setting {where}" + (
         ", with DROGON's predictions and with Const-Vel's." if of == "planner" else "."
     )
-    renderer(name, *(f for f, _ in files))(render)
+    renderer(name, *(f for f, _, _ in files))(render)
 
 
 for _key, (_a, _b) in ADAPTER_PICKS.items():

@@ -33,16 +33,16 @@ def main() -> int:
         "--pool", action="store_true", help="pool each pair's episodes over the files (seeds)"
     )
     args = ap.parse_args()
-    table, rows = [], []
+    results = []
     for path in args.results:
         with open(path) as f:
-            result = json.load(f)
-        table += result["table"]
-        rows += result["rows"]
+            results.append(json.load(f))
     if args.pool:
         from envs.suite import summarize
 
-        table = summarize(rows)
+        table = summarize([row for r in results for row in r["rows"]])
+    else:
+        table = [row for r in results for row in r["table"]]
     pairs = [(r["planner"], r["predictor"]) for r in table]
     if len(set(pairs)) != len(pairs):
         ap.error(

@@ -611,6 +611,27 @@ def _as_stored(x):
     return json.loads(json.dumps(x, default=str))
 
 
+def config_differences(
+    a: dict, b: dict, keys: tuple[str, ...] = MERGE_MUST_MATCH
+) -> list[tuple[str, object, object]]:
+    """``(setting, a's value, b's value)`` for each suite setting of ``keys`` and each
+    setting of a planner both ran that two results' configs differ in (compared as
+    stored: a result read back from JSON holds lists where a fresh one holds tuples)."""
+    a, b = _as_stored(a), _as_stored(b)
+    bad = [(k, a.get(k), b.get(k)) for k in keys if a.get(k) != b.get(k)]
+    sa, sb = a.get("planner_settings"), b.get("planner_settings")
+    if sa is None or sb is None:  # results from before settings were recorded
+        if set(a["planners"]) & set(b["planners"]):
+            bad.append(("planner_settings", sa, sb))
+    else:
+        for n in sorted(set(sa) & set(sb)):
+            bad += [
+                (f"planner_settings[{n}][{k}]", x, y)
+                for k, x, y in settings_differences(n, sa[n], sb[n])
+            ]
+    return bad
+
+
 def merge_results(old: dict, new: dict) -> dict:
     """``new``'s (planner, predictor) pairs replace theirs in ``old``; the others are kept.
 
@@ -622,20 +643,9 @@ def merge_results(old: dict, new: dict) -> dict:
     Raises:
         SuiteError: a setting of :data:`MERGE_MUST_MATCH` differs (named).
     """
-    # compared as stored: a result read back from JSON holds lists where a fresh one holds
-    # tuples (scenarios, the planners' acceleration sets)
     a, b = _as_stored(old["config"]), _as_stored(new["config"])
-    bad = [(k, a.get(k), b.get(k)) for k in MERGE_MUST_MATCH if a.get(k) != b.get(k)]
     sa, sb = a.get("planner_settings"), b.get("planner_settings")
-    if sa is None or sb is None:  # results from before settings were recorded
-        if set(a["planners"]) & set(b["planners"]):
-            bad.append(("planner_settings", sa, sb))
-    else:
-        for n in sorted(set(sa) & set(sb)):
-            bad += [
-                (f"planner_settings[{n}][{k}]", x, y)
-                for k, x, y in settings_differences(n, sa[n], sb[n])
-            ]
+    bad = config_differences(a, b)
     if bad:
         raise SuiteError(
             "cannot merge suite results run with different settings: "

@@ -88,14 +88,12 @@ def test_the_oracle_leaves_the_traffic_alone(urban_dir):
     every agent asked for, pedestrians too, is in the look-ahead."""
     from envs.wrappers import PredictionObservation
 
-    scenario_dir = urban_dir
-
     runs = {}
     for predictor in ("none", "oracle"):
         env = PredictionObservation(
             gym.make(
                 "drogon_sim/Intersection-v0",
-                config={"scenario": scenario_dir, "warmup_s": (10.0, 10.0), "time_limit_s": 30.0},
+                config={"scenario": urban_dir, "warmup_s": (10.0, 10.0), "time_limit_s": 30.0},
             ),
             predictor,
             replan_hz=2.0,
